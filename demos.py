@@ -1,0 +1,318 @@
+"""Scripted demonstrators for the Fetch tasks, and the demonstration files `oe.py` learns from.
+
+The paper's demonstrations came from people in virtual reality; here they come from scripted
+policies that read only the observation (never the simulator), as a person reads the scene.
+
+    python demos.py --env FetchPickAndPlace --episodes 100 --out demos/pick.npz
+
+File format (numpy .npz, every entry a plain array, loadable with allow_pickle=False):
+    obs            (E, T+1, |o|)  float32   observation["observation"] at t = 0..T
+    achieved_goal  (E, T+1, |g|)  float32
+    desired_goal   (E, T,   |g|)  float32   the goal in force at each step
+    actions        (E, T,   |a|)  float32
+    success        (E,)           bool      is_success at the last step
+    qpos           (E, T+1, nq)   float64   simulator state at every step, which resets need:
+    qvel           (E, T+1, nv)   float64     joint positions and velocities,
+    mocap_pos      (E, T+1, m, 3) float64     and the pose of the m mocap bodies
+    mocap_quat     (E, T+1, m, 4) float64     (the goal is desired_goal)
+    meta           ()             str       JSON: env_id, horizon, demonstrator, seed, attempts,
+                                            demonstrator success rate, package versions
+OpenAI baselines HER demo files (`obs`, `acs`, `info`: arrays of per-step dicts) are imported too;
+they hold no simulator state, so resets to demo states are refused for them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+import oe
+
+DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
+CACHE_DIR = "demos"
+STATE_KEYS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
+ARRAY_KEYS = ("obs", "achieved_goal", "desired_goal", "actions", "success")
+
+# ----------------------------------------------------------------------------------------------
+# Scripted demonstrators. Observation layout of the Fetch tasks with an object (25 numbers):
+# grip_pos 0:3, object_pos 3:6, object_rel_pos 6:9, gripper_state 9:11, object_rot 11:14,
+# object_velp 14:17, object_velr 17:20, grip_velp 20:23, gripper_vel 23:25.
+# ----------------------------------------------------------------------------------------------
+
+GAIN = 10.0                 # action per metre of error: a full action moves the gripper 5 cm
+OPEN, CLOSE = 1.0, -1.0
+ALIGN_XY = 0.01             # m: gripper above the object to within this before descending
+GRASP_Z = 0.01              # m: gripper at the object's height to within this before closing
+GRASPED_WIDTH = 0.06        # sum of the two finger joints (m): closed on a 5 cm block is about 0.05
+HOVER = 0.05                # m above the object while lining up
+
+
+def _move(err: np.ndarray, grip: float) -> np.ndarray:
+    return np.concatenate([np.clip(GAIN * err, -1.0, 1.0), [grip]]).astype(np.float32)
+
+
+def pick_and_place_policy(obs: dict) -> np.ndarray:
+    """Line up above the block, descend, close, carry the block to the goal. Stateless, so it
+    re-grasps a dropped block and works from any state, demo resets included."""
+    o, goal = obs["observation"], obs["desired_goal"]
+    grip, block, rel, width = o[0:3], o[3:6], o[6:9], o[9:11].sum()
+    at_block = np.linalg.norm(rel[:2]) < ALIGN_XY and abs(rel[2]) < GRASP_Z
+    if at_block and width < GRASPED_WIDTH:                     # holding it: carry it to the goal
+        return _move(goal - block, CLOSE)
+    if at_block:                                               # around it: close the fingers
+        return _move(rel, CLOSE)
+    if np.linalg.norm(rel[:2]) < ALIGN_XY:                     # above it: descend, fingers open
+        return _move(rel, OPEN)
+    hover = block + np.array([0.0, 0.0, HOVER]) - grip         # elsewhere: fly above it
+    return _move(hover, OPEN)
+
+
+PUSH_BEHIND = 0.06          # m behind the block's centre (half block 0.025 + fingertip and margin)
+PUSH_LINE = 0.02            # m off the pushing line before lining up again
+PUSH_SPEED = 0.6            # largest action while pushing (3 cm a step): faster and the block slides on
+PUSH_CONTACT = 0.035        # m from the block's centre to the fingertips' centre when touching it
+PUSH_STEP = 0.03            # m ahead of the contact point the pushing gripper aims
+PUSH_LOW = 0.008            # m above the block's centre at most when pushing (higher tips it over)
+PUSH_NEAR = 0.1             # m: closer than this to the block, rise before moving sideways
+PUSH_HOVER = 0.08           # m above the block's centre when flying over it (the fingers reach below)
+
+
+def push_policy(obs: dict) -> np.ndarray:
+    """Get behind the block on the line from the goal through the block (going over the block, not
+    through it), then push along that line. Stateless, so it lines up again whenever the block
+    drifts off the line."""
+    o, goal = obs["observation"], obs["desired_goal"]
+    grip, block = o[0:3], o[3:6]
+    to_goal = goal[:2] - block[:2]
+    dist = np.linalg.norm(to_goal)
+    direction = to_goal / max(dist, 1e-6)
+    behind = block[:2] - PUSH_BEHIND * direction
+    off = grip[:2] - behind
+    along = off @ direction                                    # > 0: between behind point and block
+    lateral = np.linalg.norm(off - along * direction)
+    low = grip[2] < block[2] + PUSH_LOW
+    if low and lateral < PUSH_LINE and -PUSH_LINE < along < PUSH_BEHIND:   # on the line: push
+        # aim just ahead of the contact point behind the block's centre, re-centred every step
+        target = block[:2] + direction * (min(dist, PUSH_STEP) - PUSH_CONTACT)
+        err = np.concatenate([target, [block[2]]]) - grip
+        return np.concatenate([np.clip(GAIN * err, -PUSH_SPEED, PUSH_SPEED), [CLOSE]]).astype(np.float32)
+    if np.linalg.norm(off) < PUSH_LINE:                        # above the behind point: go down
+        return _move(np.concatenate([behind, [block[2]]]) - grip, CLOSE)
+    near = np.linalg.norm(grip[:2] - block[:2]) < PUSH_NEAR
+    if near and grip[2] < block[2] + 0.8 * PUSH_HOVER:        # low beside the block: rise first
+        return _move(np.array([0.0, 0.0, block[2] + PUSH_HOVER - grip[2]]), CLOSE)
+    return _move(np.concatenate([behind, [block[2] + PUSH_HOVER]]) - grip, CLOSE)
+
+
+DEMONSTRATORS = {"FetchPickAndPlace-v4": pick_and_place_policy, "FetchPush-v4": push_policy}
+
+
+def has_demonstrator(gid: str) -> bool:
+    return gid in DEMONSTRATORS
+
+
+# ----------------------------------------------------------------------------------------------
+# Simulator state: read at every demo step, written by resets to demo states (Section IV-D)
+# ----------------------------------------------------------------------------------------------
+
+
+def get_sim_state(env) -> dict:
+    d = env.unwrapped.data
+    return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "mocap_pos": d.mocap_pos.copy(),
+            "mocap_quat": d.mocap_quat.copy()}
+
+
+def set_sim_state(env, state: dict, goal: np.ndarray) -> dict:
+    """Put the simulator in `state` with `goal` as the goal, and return the observation there."""
+    u = env.unwrapped
+    for k in STATE_KEYS:
+        getattr(u.data, k)[:] = state[k]
+    u.goal = np.array(goal, dtype=np.float64)
+    mujoco.mj_forward(u.model, u.data)
+    return u._get_obs()
+
+
+# ----------------------------------------------------------------------------------------------
+# Recording and files
+# ----------------------------------------------------------------------------------------------
+
+
+def record(gid: str, episodes: int, seed: int, keep_failures: bool = False) -> tuple[dict, dict]:
+    """Run the demonstrator until `episodes` successful episodes (all attempts if keep_failures)."""
+    if gid not in DEMONSTRATORS:
+        raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
+    policy = DEMONSTRATORS[gid]
+    env = oe.make_env(oe.Config(env=gid, demos="none"))
+    T = env.spec.max_episode_steps
+    rows = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
+    attempts, successes = 0, 0
+    while len(rows["success"]) < episodes:
+        obs, _ = env.reset(seed=seed + attempts)
+        ep = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
+        for t in range(T + 1):
+            ep["obs"].append(obs["observation"])
+            ep["achieved_goal"].append(obs["achieved_goal"])
+            for k, v in get_sim_state(env).items():
+                ep[k].append(v)
+            if t == T:
+                break
+            action = policy(obs)
+            ep["desired_goal"].append(obs["desired_goal"])
+            ep["actions"].append(action)
+            obs, _, _, _, info = env.step(action)
+        attempts += 1
+        success = bool(info["is_success"])
+        successes += success
+        if success or keep_failures:
+            for k in ARRAY_KEYS + STATE_KEYS:
+                rows[k].append(success if k == "success" else np.array(ep[k]))
+    arrays = {k: np.array(v, dtype=np.float64 if k in STATE_KEYS else (bool if k == "success" else np.float32))
+              for k, v in rows.items()}
+    meta = {"env_id": gid, "horizon": T, "demonstrator": policy.__name__, "seed": seed, "attempts": attempts,
+            "demonstrator_success_rate": successes / attempts, "versions": _versions()}
+    return arrays, meta
+
+
+def _versions() -> dict:
+    import gymnasium
+    import gymnasium_robotics
+    return {"mujoco": mujoco.__version__, "gymnasium": gymnasium.__version__,
+            "gymnasium_robotics": gymnasium_robotics.__version__, "numpy": np.__version__}
+
+
+def save(path: str, arrays: dict, meta: dict):
+    """Atomic write: a tmp file renamed into place, so concurrent runs never see half a file."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp.npz"
+    np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
+    os.replace(tmp, path)
+
+
+@dataclass
+class Demos:
+    """Demonstration episodes in the replay buffer's layout, plus the simulator states for resets."""
+    o: np.ndarray            # (E, T+1, |o|)
+    ag: np.ndarray           # (E, T+1, |g|)
+    g: np.ndarray            # (E, T, |g|)
+    u: np.ndarray            # (E, T, |a|)
+    success: np.ndarray      # (E,)
+    states: dict | None      # STATE_KEYS -> (E, T+1, ...), None for baselines files
+    meta: dict
+
+    def state_at(self, episode: int, t: int) -> dict:
+        if self.states is None:
+            raise oe.UsageError("these demonstrations carry no simulator states, so resets to demo states "
+                                "are impossible; pass --no-resets")
+        return {k: v[episode, t] for k, v in self.states.items()}
+
+
+def load(path: str, gid: str, dims: dict) -> Demos:
+    """Read and check a demo file (ours or OpenAI baselines'); every problem is a one-line UsageError."""
+    if not os.path.isfile(path):
+        raise oe.UsageError(f"no demo file at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except ValueError as e:
+        if "allow_pickle" not in str(e):
+            raise oe.UsageError(f"cannot read demo file {path}: {e}") from None
+        data = _load_baselines(path)
+    except Exception as e:
+        raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
+    missing = [k for k in ARRAY_KEYS + ("meta",) if k not in data]
+    if missing:
+        raise oe.UsageError(f"demo file {path} lacks {', '.join(repr(k) for k in missing)}")
+    meta = json.loads(str(data["meta"]))
+    if meta.get("env_id", gid) != gid:
+        raise oe.UsageError(f"demo file {path} was made on {meta['env_id']}, not {gid}")
+    T, E = dims["T"], len(data["success"])
+    expected = {"obs": (E, T + 1, dims["o"]), "achieved_goal": (E, T + 1, dims["g"]),
+                "desired_goal": (E, T, dims["g"]), "actions": (E, T, dims["u"]), "success": (E,)}
+    has_states = all(k in data for k in STATE_KEYS)
+    if has_states:
+        expected.update({k: (E, T + 1) + data[k].shape[2:] for k in STATE_KEYS})
+    for k, shape in expected.items():
+        if data[k].shape != shape:
+            raise oe.UsageError(f"demo file {path}: {k} has shape {data[k].shape}, {gid} needs {shape} "
+                                f"(episodes, steps, dims)")
+        if data[k].dtype.kind == "f" and not np.isfinite(data[k]).all():
+            raise oe.UsageError(f"demo file {path}: {k} contains NaN or infinite values")
+    states = {k: data[k] for k in STATE_KEYS} if has_states else None
+    return Demos(data["obs"].astype(np.float32), data["achieved_goal"].astype(np.float32),
+                 data["desired_goal"].astype(np.float32), data["actions"].astype(np.float32),
+                 data["success"].astype(bool), states, meta)
+
+
+def _load_baselines(path: str) -> dict:
+    """OpenAI baselines HER demos: obs (E, T+1) of dicts, acs (E, T, |a|), info (E, T) of dicts.
+    These files are pickled object arrays; only open files you trust."""
+    with np.load(path, allow_pickle=True) as f:
+        if not {"obs", "acs", "info"} <= set(f.files):
+            raise oe.UsageError(f"demo file {path} holds pickled objects but is not a baselines HER demo file "
+                                f"(obs, acs, info)")
+        obs, acs, info = f["obs"], f["acs"], f["info"]
+    try:
+        return {"obs": np.array([[s["observation"] for s in ep] for ep in obs], np.float32),
+                "achieved_goal": np.array([[s["achieved_goal"] for s in ep] for ep in obs], np.float32),
+                "desired_goal": np.array([[s["desired_goal"] for s in ep[:-1]] for ep in obs], np.float32),
+                "actions": np.array(acs, np.float32),
+                "success": np.array([bool(np.asarray(ep[-1]["is_success"]).item()) for ep in info]),
+                "meta": np.array(json.dumps({"format": "openai-baselines-her"}))}
+    except (KeyError, TypeError, IndexError, ValueError) as e:
+        raise oe.UsageError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})") from None
+
+
+def cache_path(gid: str, episodes: int) -> str:
+    return os.path.join(CACHE_DIR, f"{gid}-{episodes}-seed{DEMO_SEED}.npz")
+
+
+def load_for_run(cfg: oe.Config, env, dims: dict) -> Demos:
+    """The demos of a run: cfg.demos, or for 'auto' the cached scripted demos (made on first use)."""
+    gid = oe.env_id(cfg.env)
+    path = cfg.demos
+    if path == "auto":
+        path = cache_path(gid, cfg.n_demos)
+        if not os.path.isfile(path):
+            print(f"making {cfg.n_demos} scripted demonstrations for {gid} -> {path}", flush=True)
+            save(path, *record(gid, cfg.n_demos, DEMO_SEED))
+    demos = load(path, gid, dims)
+    if len(demos.u) < cfg.n_demos:
+        raise oe.UsageError(f"--n-demos {cfg.n_demos}, but {path} holds only {len(demos.u)} demonstrations")
+    if cfg.resets and demos.states is None:
+        demos.state_at(0, 0)            # raises the one-line refusal
+    n = cfg.n_demos
+    return Demos(demos.o[:n], demos.ag[:n], demos.g[:n], demos.u[:n], demos.success[:n],
+                 None if demos.states is None else {k: v[:n] for k, v in demos.states.items()}, demos.meta)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description="Write scripted demonstrations to a file.")
+    p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace or FetchPush")
+    p.add_argument("--episodes", type=int, default=100, help="successful episodes to keep")
+    p.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the first episode's reset")
+    p.add_argument("--out", required=True, help="the .npz file to write (never overwritten)")
+    p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        raise oe.UsageError("--episodes must be at least 1")
+    if os.path.exists(args.out) and not args.force:
+        raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
+    gid = oe.env_id(args.env)
+    arrays, meta = record(gid, args.episodes, args.seed)
+    save(args.out, arrays, meta)
+    print(f"{gid}: demonstrator success {meta['demonstrator_success_rate']:.3f} "
+          f"({args.episodes} of {meta['attempts']} episodes kept) -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except oe.UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,851 @@
+"""Overcoming Exploration in Reinforcement Learning with Demonstrations, in one file.
+
+Nair, McGrew, Andrychowicz, Zaremba, Abbeel, ICRA 2018 (arXiv 1709.10089), built on
+DDPG (Lillicrap et al. 2016) and Hindsight Experience Replay (Andrychowicz et al. 2017, arXiv 1707.01495).
+
+The file reads in the order of the paper:
+  1. Config: every hyperparameter, named by its symbol in the paper.
+  2. Environments: BitFlip and the Gymnasium-Robotics Fetch tasks under short names.
+  3. Networks: actor pi(s, g) and critic Q(s, g, a) (DDPG, multi-goal as in UVFA).
+  4. Normaliser of observations and goals.
+  5. Replay buffer R of whole episodes; HER relabels goals when a minibatch is sampled.
+  6. Demonstrations (Section IV-A): a second buffer R_D and the mixed minibatch of N rows, N_D from R_D.
+  7. Losses: the critic's Bellman error, the actor's -J, the BC loss (IV-B), the Q-filter (IV-C).
+  8. The update step and the target networks.
+  9. Rollouts, with resets to demonstration states (IV-D), and the deterministic evaluation.
+ 10. The training loop (epochs / cycles / episodes / optimisation steps, as in HER), logging, checkpoints.
+ 11. Command line.
+
+Equations, in the paper's notation (s includes the goal g):
+  critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [-1/(1-gamma), 0];   L_Q = mean (Q(s,a) - y)^2
+  actor   lambda1 * grad J  -  lambda2 * grad L_BC,   J = E[Q(s, pi(s))]                   (Section IV-B)
+          L_BC = sum_{i=1..N_D} || pi(s_i) - a_i ||^2 * 1[Q(s_i, a_i) > Q(s_i, pi(s_i))]    (IV-B, IV-C)
+  resets  with probability reset_prob a training episode starts in a state s_i of a demonstration,
+          with that demonstration's final achieved goal as its goal                          (IV-D)
+
+Deviations from the paper, and why:
+  - Target clipping to [-1/(1-gamma), 0] and an L2 penalty on the actor's actions, both from the HER
+    code: rewards are in {-1, 0}, so every true return lies in that interval.
+  - Observations and goals are normalised by running statistics and clipped (HER code).
+  - L_BC is a sum over the N_D demo rows, as the paper writes it, and lambda2 = 1/N_D, so that in
+    effect it is the mean over demo rows; lambda1 = 0.001 scales the RL term (OpenAI baselines).
+  - Demo transitions are goal-relabelled by HER like the agent's (as OpenAI baselines does): the
+    critic learns from them for many goals. With `final` on a successful demonstration the new goal
+    is within the success threshold of the old one, so the BC targets stay sensible.
+  - Demo resets (never implemented in baselines) use reset_prob = 0.25, our choice: see Config.
+  - Demonstrations come from scripted demonstrators (demos.py), not from people in VR.
+
+Run:  python oe.py --env BitFlip --n-bits 10        (DDPG + HER on the toy)
+      python oe.py                                  (the paper's method on FetchPickAndPlace)
+      python oe.py --env FetchPickAndPlace --demos none      (HER alone)
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+
+# ----------------------------------------------------------------------------------------------
+# 1. Config
+# ----------------------------------------------------------------------------------------------
+
+
+def F(default, help):
+    """A config field with its --help text (the paper symbol and where the value comes from)."""
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass
+class Config:
+    # task
+    env: str = F("FetchPickAndPlace", "task: BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace")
+    n_bits: int = F(10, "n, the number of bits of BitFlip (its horizon is n too)")
+    seed: int = F(0, "one seed for python, numpy, torch, the envs and every sampler")
+    # training loop, in the units of the HER paper
+    epochs: int = F(50, "epochs; the test success rate is evaluated after each")
+    cycles: int = F(50, "cycles per epoch (HER: 50)")
+    num_envs: int = F(2, "episodes per cycle, envs stepped in lockstep (HER: rollout batch 2)")
+    optim_steps: int = F(40, "optimisation steps per cycle (HER: 40)")
+    test_episodes: int = F(10, "deterministic test episodes per evaluation (HER: 10)")
+    # DDPG
+    hidden: int = F(256, "units per hidden layer (HER: 256)")
+    layers: int = F(3, "hidden layers of actor and critic (HER: 3)")
+    lr_actor: float = F(1e-3, "Adam learning rate of the actor (HER: 1e-3)")
+    lr_critic: float = F(1e-3, "Adam learning rate of the critic (HER: 1e-3)")
+    gamma: float = F(0.98, "gamma, discount (HER: 0.98)")
+    polyak: float = F(0.95, "tau, target networks <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
+    batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with as in the paper)")
+    buffer_size: int = F(1_000_000, "|R|, transitions kept in the agent's replay buffer (HER: 1e6)")
+    action_l2: float = F(1.0, "weight of the L2 penalty on the actor's actions (HER: 1.0)")
+    random_eps: float | None = F(None, "probability of a uniform random action (None: 0.3 HER, 0.1 with demos)")
+    noise_eps: float | None = F(None, "std of Gaussian action noise, fraction of the range (None: 0.2 HER, 0.1 with demos)")
+    clip_obs: float = F(200.0, "raw observations and goals are clipped to +-this (HER: 200)")
+    norm_clip: float = F(5.0, "normalised inputs are clipped to +-this (HER: 5)")
+    norm_eps: float = F(0.01, "lower bound of the normaliser's std (HER: 0.01)")
+    # HER
+    her: bool = F(True, "relabel goals with Hindsight Experience Replay")
+    her_strategy: str = F("final", "final (the paper's: the episode's last achieved goal) or future")
+    her_k: int = F(4, "k, relabelled goals per original one: a row is relabelled with prob k/(k+1) (HER: 4)")
+    # demonstrations, Section IV
+    demos: str = F("auto", "demo file (.npz); 'auto' makes and caches scripted ones where a demonstrator "
+                   "exists (FetchPickAndPlace, FetchPush); 'none' for none")
+    n_demos: int = F(100, "demonstration episodes to use (paper: 100)")
+    demo_rows: int = F(128, "N_D, rows of each minibatch taken from the demo buffer R_D (paper: 128)")
+    lambda1: float | None = F(None, "lambda1, weight of the RL term grad J (None: 0.001 with demos, 1 without)")
+    lambda2: float | None = F(None, "lambda2, weight of grad L_BC (None: 1/N_D, as in baselines)")
+    bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
+    qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
+    resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
+    reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice: the paper "
+                          "gives none; 3 in 4 episodes still start where the test episodes do)")
+    # run
+    run_dir: str = F("", "where logs and checkpoints go ('' : runs/<env>-<method>-s<seed>)")
+    torch_threads: int = F(1, "torch threads per process (1 measured fastest for these small MLPs on 2 cores)")
+    progress: bool = F(True, "show a progress bar")
+
+    @property
+    def clip_return(self) -> float:
+        """Returns of rewards in {-1, 0} lie in [-1/(1-gamma), 0]: the critic's target is clipped to it."""
+        return 1.0 / (1.0 - self.gamma)
+
+    @property
+    def uses_demos(self) -> bool:
+        """'auto' means: demonstrations where a scripted demonstrator exists for the env."""
+        if self.demos == "auto":
+            import demos
+            return demos.has_demonstrator(env_id(self.env))
+        return self.demos != "none"
+
+    @property
+    def strategy(self) -> str:
+        """The HER strategy in effect: 'none' when HER is off."""
+        return self.her_strategy if self.her else "none"
+
+    def resolved(self) -> "Config":
+        """Fill the None defaults, which differ between HER alone and the paper's method."""
+        d = self.uses_demos
+        return dataclasses.replace(
+            self,
+            batch_size=self.batch_size or (1024 if d else 256),
+            random_eps=self.random_eps if self.random_eps is not None else (0.1 if d else 0.3),
+            noise_eps=self.noise_eps if self.noise_eps is not None else (0.1 if d else 0.2),
+            lambda1=self.lambda1 if self.lambda1 is not None else (0.001 if d else 1.0),
+            lambda2=self.lambda2 if self.lambda2 is not None else 1.0 / self.demo_rows)
+
+    def method_name(self) -> str:
+        if not self.uses_demos:
+            return "her" if self.her else "ddpg"
+        off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
+        return "oe" + "".join(f"-no{n}" for n in off)
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported as one line and a non-zero exit, never a traceback."""
+
+
+# ----------------------------------------------------------------------------------------------
+# 2. Environments
+# ----------------------------------------------------------------------------------------------
+
+ENV_IDS = {"BitFlip": "BitFlip-v0", "FetchReach": "FetchReach-v4", "FetchPush": "FetchPush-v4",
+           "FetchSlide": "FetchSlide-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4"}
+
+
+def env_id(name: str) -> str:
+    if name in ENV_IDS:
+        return ENV_IDS[name]
+    if name in ENV_IDS.values():
+        return name
+    raise UsageError(f"unknown env {name!r}; choose one of {', '.join(ENV_IDS)}")
+
+
+def make_env(cfg: Config) -> gym.Env:
+    gid = env_id(cfg.env)
+    if gid == "BitFlip-v0":
+        import bitflip  # noqa: F401  (registers BitFlip-v0)
+        return gym.make(gid, n_bits=cfg.n_bits, max_episode_steps=cfg.n_bits)
+    import gymnasium_robotics
+    gym.register_envs(gymnasium_robotics)
+    return gym.make(gid)
+
+
+def env_dims(env: gym.Env) -> dict:
+    obs = env.observation_space
+    return dict(o=obs["observation"].shape[0], g=obs["desired_goal"].shape[0],
+                u=env.action_space.shape[0], T=env.spec.max_episode_steps)
+
+
+# ----------------------------------------------------------------------------------------------
+# 3. Networks: pi(s, g) -> a in [-1, 1]^|A|, and Q(s, g, a)
+# ----------------------------------------------------------------------------------------------
+
+
+def mlp(n_in: int, n_out: int, hidden: int, layers: int) -> nn.Sequential:
+    sizes = [n_in] + [hidden] * layers
+    mods = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        mods += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*mods, nn.Linear(sizes[-1], n_out))
+
+
+class Actor(nn.Module):
+    def __init__(self, n_in: int, n_act: int, hidden: int, layers: int):
+        super().__init__()
+        self.net = mlp(n_in, n_act, hidden, layers)
+
+    def forward(self, x):                       # x: (B, o + g) normalised
+        return torch.tanh(self.net(x))          # (B, |A|), the env's actions are in [-1, 1]
+
+
+class Critic(nn.Module):
+    def __init__(self, n_in: int, n_act: int, hidden: int, layers: int):
+        super().__init__()
+        self.net = mlp(n_in + n_act, 1, hidden, layers)
+
+    def forward(self, x, a):                    # (B, o + g), (B, |A|) -> (B,)
+        return self.net(torch.cat([x, a], dim=-1)).squeeze(-1)
+
+
+# ----------------------------------------------------------------------------------------------
+# 4. Normaliser
+# ----------------------------------------------------------------------------------------------
+
+
+class Normalizer:
+    """Running mean and std of a vector input; x -> clip((x - mean) / std, -norm_clip, norm_clip).
+
+    It keeps sums rather than means so that statistics from several workers add up exactly.
+    """
+
+    def __init__(self, size: int, eps: float, clip: float):
+        self.eps, self.clip = eps, clip
+        self.sum = np.zeros(size, np.float64)
+        self.sumsq = np.zeros(size, np.float64)
+        self.count = 0
+        self.mean = np.zeros(size, np.float32)
+        self.std = np.ones(size, np.float32)
+        self._refresh()
+
+    def update(self, x: np.ndarray):
+        x = x.reshape(-1, self.sum.shape[0]).astype(np.float64)
+        self.sum += x.sum(0)
+        self.sumsq += np.square(x).sum(0)
+        self.count += x.shape[0]
+        self._refresh()
+
+    def _refresh(self):
+        if self.count:
+            self.mean = (self.sum / self.count).astype(np.float32)
+            var = self.sumsq / self.count - np.square(self.sum / self.count)
+            self.std = np.sqrt(np.maximum(self.eps ** 2, var)).astype(np.float32)
+        self._mean_t, self._std_t = torch.from_numpy(self.mean), torch.from_numpy(self.std)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.clamp((x - self._mean_t) / self._std_t, -self.clip, self.clip)
+
+    def state_dict(self) -> dict:
+        return {"sum": torch.from_numpy(self.sum), "sumsq": torch.from_numpy(self.sumsq), "count": self.count}
+
+    def load_state_dict(self, d: dict):
+        self.sum, self.sumsq, self.count = d["sum"].numpy().copy(), d["sumsq"].numpy().copy(), int(d["count"])
+        self._refresh()
+
+
+# ----------------------------------------------------------------------------------------------
+# 5. Replay buffer of whole episodes, and HER relabelling at sample time
+# ----------------------------------------------------------------------------------------------
+
+
+class EpisodeBuffer:
+    """Whole episodes in arrays: o, ag of shape (E, T+1, .) and g, u of shape (E, T, .).
+
+    Episodes are kept whole because HER needs, for each transition, the goals achieved later in its
+    own episode. When full, the oldest episodes are overwritten (FIFO).
+    """
+
+    KEYS_T1 = ("o", "ag")   # one more entry than actions: the state after the last action
+    KEYS_T = ("g", "u")
+
+    def __init__(self, max_episodes: int, dims: dict):
+        T = dims["T"]
+        self.max_episodes, self.T = max_episodes, T
+        self.data = {"o": np.zeros((max_episodes, T + 1, dims["o"]), np.float32),
+                     "ag": np.zeros((max_episodes, T + 1, dims["g"]), np.float32),
+                     "g": np.zeros((max_episodes, T, dims["g"]), np.float32),
+                     "u": np.zeros((max_episodes, T, dims["u"]), np.float32)}
+        self.next, self.size = 0, 0
+
+    def store(self, episodes: dict):
+        n = episodes["o"].shape[0]
+        idx = (self.next + np.arange(n)) % self.max_episodes
+        for k, arr in self.data.items():
+            arr[idx] = episodes[k]
+        self.next = int((self.next + n) % self.max_episodes)
+        self.size = min(self.size + n, self.max_episodes)
+
+    def sample(self, n: int, strategy: str, k: int, reward_fn, rng: np.random.Generator) -> dict:
+        return sample_her_transitions(self.data, self.size, n, strategy, k, reward_fn, rng)
+
+    def state_dict(self) -> dict:
+        return {"next": self.next, "size": self.size,
+                **{k: torch.from_numpy(v[:self.size]) for k, v in self.data.items()}}
+
+    def load_state_dict(self, d: dict):
+        self.next, self.size = int(d["next"]), int(d["size"])
+        for k, arr in self.data.items():
+            arr[:self.size] = d[k].numpy()
+
+
+def her_goal_index(t: np.ndarray, T: int, strategy: str, rng: np.random.Generator) -> np.ndarray:
+    """Index into ag (0..T) of the achieved goal that replaces the goal of the transition at time t.
+
+    final:  T, the episode's last achieved goal (the strategy of Nair et al.).
+    future: a uniform t' in [t+1, T], an achieved goal later in the same episode (HER paper, k per t).
+    """
+    if strategy == "final":
+        return np.full_like(t, T)
+    if strategy == "future":
+        return t + 1 + np.floor(rng.random(t.shape) * (T - t)).astype(t.dtype)
+    raise ValueError(f"unknown HER strategy {strategy!r}")
+
+
+def sample_her_transitions(data: dict, n_episodes: int, n: int, strategy: str, k: int, reward_fn,
+                           rng: np.random.Generator) -> dict:
+    """n transitions (o, g, u, o2, r) uniformly from the first n_episodes episodes of `data`.
+
+    With strategy final or future, each row's goal is replaced with probability k/(k+1) by an
+    achieved goal of its own episode (HER, Section 3.3), and the reward is recomputed for the new
+    goal by the env's own compute_reward: r = r(ag', g), ag' being the goal achieved after the step.
+    strategy 'none' keeps every goal (plain DDPG).
+    """
+    T = data["u"].shape[1]
+    ep = rng.integers(0, n_episodes, n)
+    t = rng.integers(0, T, n)
+    g = data["g"][ep, t]                                      # (n, |g|), a copy
+    if strategy != "none":
+        relabel = rng.random(n) < k / (k + 1.0)
+        t_goal = her_goal_index(t[relabel], T, strategy, rng)
+        g[relabel] = data["ag"][ep[relabel], t_goal]
+    ag2 = data["ag"][ep, t + 1]
+    return {"o": data["o"][ep, t], "g": g, "u": data["u"][ep, t], "o2": data["o"][ep, t + 1],
+            "r": np.asarray(reward_fn(ag2, g), np.float32)}
+
+
+def goal_reward_fn(env: gym.Env):
+    """The env's own vectorised r(achieved_goal, desired_goal), used for every relabelled goal."""
+    compute = env.unwrapped.compute_reward
+    return lambda ag, g: compute(ag, g, None)
+
+
+# ----------------------------------------------------------------------------------------------
+# 6. Demonstrations (Section IV-A): the demo buffer R_D and the mixed minibatch
+# ----------------------------------------------------------------------------------------------
+
+
+def demo_buffer(demos, dims: dict) -> EpisodeBuffer:
+    """R_D: the demonstrations, in the same format as the agent's buffer R and never overwritten."""
+    buf = EpisodeBuffer(len(demos.u), dims)
+    buf.store({"o": demos.o, "ag": demos.ag, "g": demos.g, "u": demos.u})
+    return buf
+
+
+def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer | None, reward_fn,
+                     rng: np.random.Generator) -> dict:
+    """N rows: N - N_D from R and N_D from R_D when demos are used, else N from R.
+
+    `is_demo` marks the demo rows, the only rows the BC loss and the Q-filter look at.
+    """
+    n_demo = cfg.demo_rows if demo_buf is not None else 0
+    parts = [buffer.sample(cfg.batch_size - n_demo, cfg.strategy, cfg.her_k, reward_fn, rng)]
+    if n_demo:
+        parts.append(demo_buf.sample(n_demo, cfg.strategy, cfg.her_k, reward_fn, rng))
+    batch = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    batch["is_demo"] = np.arange(cfg.batch_size) >= cfg.batch_size - n_demo
+    return batch
+
+
+# ----------------------------------------------------------------------------------------------
+# 7. Losses
+# ----------------------------------------------------------------------------------------------
+
+
+def critic_target(r: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_return: float) -> torch.Tensor:
+    """y = r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] (HER code; rewards are in {-1, 0})."""
+    return torch.clamp(r + gamma * q_next, -clip_return, 0.0)
+
+
+def critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """L_Q = mean_i (Q(s_i, a_i) - y_i)^2, the DDPG critic's Bellman error."""
+    return torch.mean(torch.square(q - y))
+
+
+def q_filter_mask(q_demo: torch.Tensor, q_pi: torch.Tensor) -> torch.Tensor:
+    """1[Q(s_i, a_i) > Q(s_i, pi(s_i))], row by row (Section IV-C): the demonstrator's action is
+    cloned only where the critic judges it better than the actor's own."""
+    return q_demo > q_pi
+
+
+def bc_loss(pi: torch.Tensor, a: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+    """L_BC = sum_i ||pi(s_i) - a_i||^2 over the rows where keep is true (Section IV-B).
+
+    keep = is_demo & Q-filter mask, so the loss is zero on every agent row.
+    """
+    return torch.sum(torch.square(pi - a).sum(-1) * keep)
+
+
+def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Config) -> torch.Tensor:
+    """The actor follows lambda1 * grad J - lambda2 * grad L_BC (Section IV-B), i.e. it minimises
+
+        lambda1 * (-mean Q(s, pi(s)) + action_l2 * mean pi^2)  +  lambda2 * L_BC.
+
+    One expression for every variant: without demos l_bc is 0, and --no-bc drops only its term.
+    """
+    l_rl = -q_pi.mean() + cfg.action_l2 * torch.square(pi).mean()
+    return cfg.lambda1 * l_rl + (cfg.lambda2 * l_bc if cfg.bc else 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# 8. The agent: acting, the update step, the target networks
+# ----------------------------------------------------------------------------------------------
+
+
+class Agent:
+    def __init__(self, cfg: Config, dims: dict):
+        self.cfg = cfg
+        n_in = dims["o"] + dims["g"]
+        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip)
+        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip)
+        self.actor = Actor(n_in, dims["u"], cfg.hidden, cfg.layers)
+        self.critic = Critic(n_in, dims["u"], cfg.hidden, cfg.layers)
+        self.actor_targ, self.critic_targ = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
+        for p in [*self.actor_targ.parameters(), *self.critic_targ.parameters()]:
+            p.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+
+    def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
+        """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised."""
+        c = self.cfg.clip_obs
+        o = torch.as_tensor(np.clip(o, -c, c), dtype=torch.float32)
+        g = torch.as_tensor(np.clip(g, -c, c), dtype=torch.float32)
+        return torch.cat([self.o_norm(o), self.g_norm(g)], dim=-1)
+
+    def update_normalizer(self, transitions: dict):
+        c = self.cfg.clip_obs
+        self.o_norm.update(np.clip(transitions["o"], -c, c))
+        self.g_norm.update(np.clip(transitions["g"], -c, c))
+
+    @torch.no_grad()
+    def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        """pi(s, g) for a batch of envs; with exploration (HER code): Gaussian noise of std
+        noise_eps, then with probability random_eps a uniform random action instead."""
+        u = self.actor(self.inputs(o, g)).numpy()
+        if explore:
+            u = np.clip(u + self.cfg.noise_eps * rng.standard_normal(u.shape), -1.0, 1.0)
+            random = rng.random(u.shape[0]) < self.cfg.random_eps
+            u[random] = rng.uniform(-1.0, 1.0, (int(random.sum()), u.shape[1]))
+        return u.astype(np.float32)
+
+    def update(self, batch: dict) -> dict:
+        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC."""
+        cfg = self.cfg
+        x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
+        a, r = torch.from_numpy(batch["u"]), torch.from_numpy(batch["r"])
+        is_demo = torch.from_numpy(batch["is_demo"])
+
+        with torch.no_grad():
+            y = critic_target(r, self.critic_targ(x2, self.actor_targ(x2)), cfg.gamma, cfg.clip_return)
+        l_q = critic_loss(self.critic(x, a), y)
+        self.critic_opt.zero_grad(set_to_none=True)
+        l_q.backward()
+        allreduce_grads(self.critic)
+        self.critic_opt.step()
+
+        self.critic.requires_grad_(False)       # the actor's loss moves the actor only
+        pi = self.actor(x)
+        q_pi = self.critic(x, pi)
+        # demo rows are the last N_D rows of the batch (sample_minibatch puts them there)
+        n_demo = int(is_demo.sum())
+        d = slice(len(is_demo) - n_demo, None)
+        with torch.no_grad():
+            q_demo = self.critic(x[d], a[d])    # Q(s_i, a_i), the demonstrator's action
+        mask_q = q_filter_mask(q_demo, q_pi[d].detach()) if cfg.qfilter else torch.ones_like(q_demo, dtype=torch.bool)
+        keep = torch.zeros_like(is_demo)
+        keep[d] = mask_q
+        l_bc = bc_loss(pi, a, keep)
+        l_pi = actor_loss(q_pi, pi, l_bc, cfg)
+        self.actor_opt.zero_grad(set_to_none=True)
+        l_pi.backward()
+        allreduce_grads(self.actor)
+        self.actor_opt.step()
+        self.critic.requires_grad_(True)
+
+        stats = {"critic_loss": l_q.item(), "actor_loss": l_pi.item(), "q_pi": q_pi.mean().item()}
+        if n_demo:
+            stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=mask_q.float().mean().item(),
+                         q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
+        return stats
+
+    @torch.no_grad()
+    def update_targets(self):
+        """theta' <- polyak * theta' + (1 - polyak) * theta, once per cycle (HER code)."""
+        for net, targ in ((self.actor, self.actor_targ), (self.critic, self.critic_targ)):
+            for p, p_targ in zip(net.parameters(), targ.parameters()):
+                p_targ.mul_(self.cfg.polyak).add_(p, alpha=1.0 - self.cfg.polyak)
+
+    def state_dict(self) -> dict:
+        return {name: getattr(self, name).state_dict() for name in
+                ("actor", "critic", "actor_targ", "critic_targ", "actor_opt", "critic_opt", "o_norm", "g_norm")}
+
+    def load_state_dict(self, d: dict):
+        for name, sd in d.items():
+            getattr(self, name).load_state_dict(sd)
+
+
+def allreduce_grads(net: nn.Module):
+    """Average gradients over data-parallel workers (torchrun); nothing to do in one process."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        world = torch.distributed.get_world_size()
+        for p in net.parameters():
+            if p.grad is not None:
+                torch.distributed.all_reduce(p.grad)
+                p.grad.div_(world)
+
+
+# ----------------------------------------------------------------------------------------------
+# 9. Rollouts, resets to demonstration states (Section IV-D), evaluation
+# ----------------------------------------------------------------------------------------------
+
+
+def reset_to_demo_state(env: gym.Env, demos, rng: np.random.Generator) -> dict:
+    """Section IV-D: sample a demonstration D = (s_0, a_0, ..., s_T), a state s_i of it, restart the
+    simulator in s_i, and make D's final achieved goal the episode's goal. Returns the observation."""
+    import demos as demos_module
+    d = int(rng.integers(len(demos.u)))
+    i = int(rng.integers(demos.u.shape[1]))
+    return demos_module.set_sim_state(env, demos.state_at(d, i), goal=demos.ag[d, -1])
+
+
+def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, explore: bool,
+            demos=None, reset_prob: float = 0.0) -> tuple[dict, dict]:
+    """One episode in each env, stepped in lockstep with one batched actor call per step.
+
+    Returns the episodes in the buffer's layout and their statistics (final success, demo resets).
+    """
+    K, T = len(envs), dims["T"]
+    ep = {"o": np.empty((K, T + 1, dims["o"]), np.float32), "ag": np.empty((K, T + 1, dims["g"]), np.float32),
+          "g": np.empty((K, T, dims["g"]), np.float32), "u": np.empty((K, T, dims["u"]), np.float32)}
+    g = np.empty((K, dims["g"]), np.float32)
+    from_demo = np.zeros(K, bool)
+    for i, env in enumerate(envs):
+        obs, _ = env.reset()
+        if demos is not None and rng.random() < reset_prob:
+            obs, from_demo[i] = reset_to_demo_state(env, demos, rng), True
+        ep["o"][i, 0], ep["ag"][i, 0], g[i] = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
+    success = np.zeros(K, np.float32)
+    for t in range(T):
+        u = agent.act(ep["o"][:, t], g, explore, rng)
+        ep["g"][:, t], ep["u"][:, t] = g, u
+        for i, env in enumerate(envs):
+            obs, _, _, _, info = env.step(u[i])
+            ep["o"][i, t + 1], ep["ag"][i, t + 1] = obs["observation"], obs["achieved_goal"]
+            success[i] = info["is_success"]
+    return ep, {"success": success, "from_demo": from_demo}
+
+
+def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> float:
+    """Test success rate: the deterministic policy (no noise, no resets), success at the last step."""
+    results = []
+    while len(results) < n_episodes:
+        _, stats = rollout(envs, agent, dims, rng, explore=False)
+        results.extend(stats["success"])
+    return float(np.mean(results[:n_episodes]))
+
+
+# ----------------------------------------------------------------------------------------------
+# 10. Training loop, logging, checkpoints
+# ----------------------------------------------------------------------------------------------
+
+LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_success", "critic_loss", "actor_loss",
+              "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo", "demo_reset_frac", "wall_s",
+              "env_steps_per_s")
+TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
+DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
+CHECKPOINT = "checkpoint.pt"
+
+
+class Run:
+    """Everything a training run holds; what `state_dict` returns is exactly what a resume needs."""
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg = cfg.resolved()
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.envs = [make_env(cfg) for _ in range(cfg.num_envs)]
+        self.eval_envs = [make_env(cfg) for _ in range(cfg.num_envs)]
+        for i, env in enumerate(self.envs + self.eval_envs):
+            env.reset(seed=cfg.seed * 10_000 + i)   # seeds each env's own generator once
+            env.action_space.seed(cfg.seed * 10_000 + i)
+        self.dims = env_dims(self.envs[0])
+        self.reward_fn = goal_reward_fn(self.envs[0])
+        self.agent = Agent(cfg, self.dims)
+        self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
+        self.demos, self.demo_buf = None, None
+        if cfg.uses_demos:
+            import demos as demos_module
+            self.demos = demos_module.load_for_run(cfg, self.envs[0], self.dims)
+            self.demo_buf = demo_buffer(self.demos, self.dims)
+            self.agent.update_normalizer(self.demo_buf.sample(
+                self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
+        self.epoch, self.env_steps, self.optim_steps, self.history = 0, 0, 0, []
+
+    def train_epoch(self) -> dict:
+        cfg, dims = self.cfg, self.dims
+        t0, steps0 = time.time(), self.env_steps
+        stats, successes, from_demo = [], [], []
+        bar = _progress(range(cfg.cycles), f"epoch {self.epoch + 1}/{cfg.epochs}", cfg.progress)
+        for _ in bar:
+            reset_prob = cfg.reset_prob if cfg.resets else 0.0
+            ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True,
+                                   demos=self.demos, reset_prob=reset_prob)
+            self.buffer.store(ep)
+            self.env_steps += len(self.envs) * dims["T"]
+            successes.extend(ep_stats["success"])
+            from_demo.extend(ep_stats["from_demo"])
+            # the normaliser sees the new episodes' transitions, relabelled as training will see them
+            self.agent.update_normalizer(sample_her_transitions(
+                ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
+            for _ in range(cfg.optim_steps):
+                batch = sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng)
+                stats.append(self.agent.update(batch))
+                self.optim_steps += 1
+            self.agent.update_targets()
+        test_success = evaluate(self.eval_envs, self.agent, dims, cfg.test_episodes, self.rng)
+        self.epoch += 1
+        row = {"epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
+               "test_success": test_success, "train_success": float(np.mean(successes)),
+               "demo_reset_frac": float(np.mean(from_demo))}
+        for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
+            row[key] = float(np.mean([s[key] for s in stats])) if key in stats[0] else math.nan
+        wall = time.time() - t0
+        row["wall_s"] = (self.history[-1]["wall_s"] if self.history else 0.0) + wall
+        row["env_steps_per_s"] = (self.env_steps - steps0) / wall
+        self.history.append(row)
+        return row
+
+    def state_dict(self) -> dict:
+        envs = self.envs + self.eval_envs
+        return {"config": dataclasses.asdict(self.cfg), "env_id": env_id(self.cfg.env), "dims": self.dims,
+                "epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
+                "history": self.history, "agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
+                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in envs]}
+
+    def load_state_dict(self, d: dict):
+        if d["dims"] != self.dims:
+            raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {self.cfg.env}: {self.dims}")
+        self.epoch, self.env_steps, self.optim_steps = d["epoch"], d["env_steps"], d["optim_steps"]
+        self.history = d["history"]
+        self.agent.load_state_dict(d["agent"])
+        self.buffer.load_state_dict(d["buffer"])
+        self.rng.bit_generator.state = d["rng"]
+        torch.set_rng_state(d["torch_rng"])
+        for env, state in zip(self.envs + self.eval_envs, d["env_rngs"]):
+            env.unwrapped.np_random.bit_generator.state = state
+
+
+def _progress(it, desc: str, enabled: bool):
+    if not enabled:
+        return it
+    from tqdm import tqdm
+    return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
+
+
+def save_checkpoint(run: Run, path: str):
+    """Atomic: written beside the target and renamed, so a kill never leaves half a checkpoint."""
+    tmp = path + ".tmp"
+    torch.save(run.state_dict(), tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str) -> dict:
+    if os.path.isdir(path):
+        path = os.path.join(path, CHECKPOINT)
+    if not os.path.isfile(path):
+        raise UsageError(f"no checkpoint at {path}")
+    try:
+        return torch.load(path, weights_only=True)
+    except Exception as e:
+        raise UsageError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+
+
+def write_logs(run: Run):
+    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps)."""
+    d = run.cfg.run_dir
+    with open(os.path.join(d, "progress.csv.tmp"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w.writeheader()
+        w.writerows(run.history)
+    os.replace(os.path.join(d, "progress.csv.tmp"), os.path.join(d, "progress.csv"))
+    plot_success([run.history], [run.cfg.method_name()], os.path.join(d, "success.png"),
+                 f"{run.cfg.env} seed {run.cfg.seed}")
+
+
+def plot_success(histories: list, labels: list, path: str, title: str):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for h, label in zip(histories, labels):
+        ax.plot([r["env_steps"] for r in h], [r["test_success"] for r in h], label=label)
+    ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def epoch_summary(row: dict) -> str:
+    s = (f"epoch {row['epoch']:3d}  steps {row['env_steps']:8d}  test {row['test_success']:.3f}  "
+         f"train {row['train_success']:.3f}  Lq {row['critic_loss']:.4f}  Q {row['q_pi']:7.3f}")
+    if not math.isnan(row["bc_loss"]):
+        s += (f"  Lbc {row['bc_loss']:.4f}  qfilter {row['qfilter_accept']:.2f}  "
+              f"demo-resets {row['demo_reset_frac']:.2f}")
+    return s + f"  {row['env_steps_per_s']:.0f} steps/s  {row['wall_s']:.0f}s"
+
+
+def train(cfg: Config, resume: dict | None = None) -> Run:
+    """Train for cfg.epochs epochs, logging and checkpointing after each; resume from a checkpoint dict."""
+    run = Run(cfg)
+    cfg = run.cfg
+    os.makedirs(cfg.run_dir, exist_ok=True)
+    if resume is not None:
+        run.load_state_dict(resume)
+    else:
+        with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
+            json.dump(dataclasses.asdict(cfg), f, indent=2)
+    while run.epoch < cfg.epochs:
+        row = run.train_epoch()
+        print(epoch_summary(row), flush=True)
+        write_logs(run)
+        save_checkpoint(run, os.path.join(cfg.run_dir, CHECKPOINT))
+    return run
+
+
+# ----------------------------------------------------------------------------------------------
+# 11. Command line
+# ----------------------------------------------------------------------------------------------
+
+RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(Config):
+        flag = "--" + f.name.replace("_", "-")
+        kw = {"default": argparse.SUPPRESS, "help": f.metadata["help"]}
+        if f.type == "bool":
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        else:
+            typ = {"int": int, "float": float, "str": str, "int | None": int, "float | None": float}[f.type]
+            p.add_argument(flag, type=typ, **kw)
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run whose checkpoint is in RUN_DIR")
+    p.add_argument("--play", metavar="CKPT", help="evaluate a checkpoint (file or run dir) and exit")
+    return p
+
+
+def config_from_args(given: dict) -> Config:
+    """A Config from explicitly given flags, refusing values and combinations that cannot work."""
+    cfg = Config(**given)
+    env_id(cfg.env)
+    if env_id(cfg.env) != "BitFlip-v0" and "n_bits" in given:
+        raise UsageError("--n-bits applies only to --env BitFlip")
+    if cfg.n_bits < 1:
+        raise UsageError(f"--n-bits must be at least 1, got {cfg.n_bits}")
+    if cfg.her_strategy not in ("final", "future"):
+        raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
+    for name in ("epochs", "cycles", "num_envs", "test_episodes", "her_k", "n_demos", "hidden", "layers"):
+        if getattr(cfg, name) < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
+    if not 0.0 <= cfg.reset_prob <= 1.0:
+        raise UsageError(f"--reset-prob must be in [0, 1], got {cfg.reset_prob}")
+    if not cfg.uses_demos:
+        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows") if n in given]
+        if demo_flags:
+            raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
+    elif cfg.demo_rows >= cfg.resolved().batch_size:
+        raise UsageError(f"--demo-rows ({cfg.demo_rows}) must be smaller than the batch size "
+                         f"({cfg.resolved().batch_size})")
+    if "qfilter" in given and cfg.qfilter and not cfg.bc:
+        raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
+    if not cfg.run_dir:
+        name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
+        cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")
+    return cfg
+
+
+def play(path: str, given: dict) -> float:
+    ckpt = load_checkpoint(path)
+    cfg = Config(**ckpt["config"])
+    if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
+        raise UsageError(f"checkpoint {path} is for {ckpt['env_id']}, not {env_id(given['env'])}")
+    cfg = dataclasses.replace(cfg, demos="none", **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
+    run = Run(cfg)
+    if ckpt["dims"] != run.dims:
+        raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
+    run.agent.load_state_dict(ckpt["agent"])
+    return evaluate(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
+    if args.play:
+        success = play(args.play, given)
+        print(f"test success {success:.3f}")
+        return 0
+    if args.resume:
+        ckpt = load_checkpoint(args.resume)
+        saved = ckpt["config"]
+        if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
+            raise UsageError(f"checkpoint in {args.resume} is for {ckpt['env_id']}, not {env_id(given['env'])}")
+        for k, v in given.items():
+            if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
+                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")
+        cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}})
+        print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
+        train(cfg, resume=ckpt)
+        return 0
+    cfg = config_from_args(given)
+    if os.path.exists(os.path.join(cfg.run_dir, CHECKPOINT)):
+        raise UsageError(f"{cfg.run_dir} already holds a run: continue it with --resume {cfg.run_dir} "
+                         f"or choose another --run-dir")
+    print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}", flush=True)
+    train(cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("interrupted; continue with --resume", file=sys.stderr)
+        sys.exit(130)
