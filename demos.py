@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import sys
+import zipfile
 from dataclasses import dataclass
 
 import mujoco
@@ -215,6 +216,8 @@ def load(path: str, gid: str, dims: dict) -> Demos:
     """Read and check a demo file (ours or OpenAI baselines'); every problem is a one-line UsageError."""
     if not os.path.isfile(path):
         raise oe.UsageError(f"no demo file at {path}")
+    if not zipfile.is_zipfile(path):
+        raise oe.UsageError(f"cannot read demo file {path}: not an .npz archive")
     try:
         with np.load(path, allow_pickle=False) as f:
             data = {k: f[k] for k in f.files}
@@ -251,11 +254,16 @@ def load(path: str, gid: str, dims: dict) -> Demos:
 def _load_baselines(path: str) -> dict:
     """OpenAI baselines HER demos: obs (E, T+1) of dicts, acs (E, T, |a|), info (E, T) of dicts.
     These files are pickled object arrays; only open files you trust."""
-    with np.load(path, allow_pickle=True) as f:
-        if not {"obs", "acs", "info"} <= set(f.files):
-            raise oe.UsageError(f"demo file {path} holds pickled objects but is not a baselines HER demo file "
-                                f"(obs, acs, info)")
-        obs, acs, info = f["obs"], f["acs"], f["info"]
+    try:
+        with np.load(path, allow_pickle=True) as f:
+            if not {"obs", "acs", "info"} <= set(f.files):
+                raise oe.UsageError(f"demo file {path} holds pickled objects but is not a baselines HER demo "
+                                    f"file (obs, acs, info)")
+            obs, acs, info = f["obs"], f["acs"], f["info"]
+    except oe.UsageError:
+        raise
+    except Exception as e:
+        raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
     try:
         return {"obs": np.array([[s["observation"] for s in ep] for ep in obs], np.float32),
                 "achieved_goal": np.array([[s["achieved_goal"] for s in ep] for ep in obs], np.float32),

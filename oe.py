@@ -178,7 +178,23 @@ def make_env(cfg: Config) -> gym.Env:
         return gym.make(gid, n_bits=cfg.n_bits, max_episode_steps=cfg.n_bits)
     import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
-    return gym.make(gid)
+    return consistent_observations(gym.make(gid))
+
+
+def consistent_observations(env: gym.Env) -> gym.Env:
+    """Make a Fetch env's observation describe the state it is in.
+
+    mj_step leaves positions and velocities of bodies one substep (2 ms) behind qpos and qvel. The
+    Fetch tasks whose gripper is blocked (Reach, Push, Slide) call mj_forward after stepping and so
+    observe the current state; FetchPickAndPlace does not, so its observation would lag its state
+    and a reset to a recorded demo state (Section IV-D) could not reproduce the recorded
+    observation. One mj_forward per step (about 1/20 of the physics) makes all four alike.
+    """
+    import mujoco
+    u = env.unwrapped
+    if not u.block_gripper:
+        u._step_callback = lambda: mujoco.mj_forward(u.model, u.data)
+    return env
 
 
 def env_dims(env: gym.Env) -> dict:

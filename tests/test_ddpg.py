@@ -1,0 +1,71 @@
+"""DDPG's parts: normaliser, critic target, losses, and the config every part reads."""
+import ast
+import dataclasses
+import os
+
+import numpy as np
+import torch
+
+import oe
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_normaliser_matches_numpy_mean_and_std():
+    rng = np.random.default_rng(0)
+    x = rng.normal(3.0, 2.0, size=(1000, 4))
+    norm = oe.Normalizer(4, eps=0.01, clip=100.0)
+    for chunk in np.array_split(x, 7):
+        norm.update(chunk)
+    np.testing.assert_allclose(norm.mean, x.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(norm.std, x.std(0), rtol=1e-4)
+    out = norm(torch.tensor(x, dtype=torch.float32)).numpy()
+    np.testing.assert_allclose(out, (x - x.mean(0)) / x.std(0), atol=1e-4)
+
+
+def test_normaliser_clips_and_bounds_the_std_below():
+    norm = oe.Normalizer(2, eps=0.01, clip=5.0)
+    norm.update(np.ones((10, 2)))                   # zero variance
+    assert np.allclose(norm.std, 0.01)
+    assert norm(torch.tensor([[100.0, -100.0]])).tolist() == [[5.0, -5.0]]
+
+
+def test_critic_target_stays_inside_the_clip_range():
+    gamma = 0.98
+    clip = 1 / (1 - gamma)
+    r = -torch.randint(0, 2, (1000,)).float()
+    q_next = torch.empty(1000).uniform_(-200, 200)
+    y = oe.critic_target(r, q_next, gamma, clip)
+    assert y.min() >= -clip and y.max() <= 0.0
+    inside = ((r + gamma * q_next) > -clip) & ((r + gamma * q_next) < 0)
+    torch.testing.assert_close(y[inside], (r + gamma * q_next)[inside])
+
+
+def test_defaults_are_the_papers():
+    cfg = oe.Config(env="BitFlip", demos="none").resolved()
+    assert (cfg.hidden, cfg.layers, cfg.lr_actor, cfg.lr_critic) == (256, 3, 1e-3, 1e-3)
+    assert (cfg.gamma, cfg.polyak, cfg.batch_size, cfg.random_eps, cfg.noise_eps) == (0.98, 0.95, 256, 0.3, 0.2)
+    demo = oe.Config(env="FetchPickAndPlace", demos="x.npz").resolved()
+    assert (demo.batch_size, demo.demo_rows, demo.lambda1, demo.lambda2) == (1024, 128, 0.001, 1 / 128)
+
+
+def test_every_config_field_is_read_by_the_code():
+    """No dead flags: each field is read as an attribute somewhere outside the Config class."""
+    read = set()
+    for name in ("oe.py", "demos.py"):
+        tree = ast.parse(open(os.path.join(ROOT, name)).read())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef) and node.name == "Config":
+                node.body = [n for n in node.body if not isinstance(n, ast.AnnAssign)]
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute):
+                read.add(node.attr)
+    unread = [f.name for f in dataclasses.fields(oe.Config) if f.name not in read]
+    assert unread == []
+
+
+def test_every_config_field_has_a_flag_with_help():
+    parser = oe.build_parser()
+    flags = {a.dest: a for a in parser._actions}
+    for f in dataclasses.fields(oe.Config):
+        assert f.name in flags and flags[f.name].help

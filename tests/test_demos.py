@@ -1,0 +1,247 @@
+"""Section IV of the paper: demo buffer, BC loss, Q-filter, resets to demo states, demo files."""
+import copy
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import demos
+import oe
+
+PICK = "FetchPickAndPlace-v4"
+
+
+@pytest.fixture(scope="module")
+def pick_file(tmp_path_factory):
+    path = str(tmp_path_factory.mktemp("demos") / "pick.npz")
+    demos.save(path, *demos.record(PICK, 4, seed=7))
+    return path
+
+
+@pytest.fixture(scope="module")
+def pick_env():
+    return oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
+
+
+def dims_of(env):
+    return oe.env_dims(env)
+
+
+# -- the Q-filter and the BC loss ------------------------------------------------------------
+
+def test_q_filter_mask_is_exactly_q_demo_greater_than_q_pi_row_by_row():
+    q_demo, q_pi = torch.randn(500), torch.randn(500)
+    q_pi[:10] = q_demo[:10]                                  # ties are not "better"
+    mask = oe.q_filter_mask(q_demo, q_pi)
+    assert mask.tolist() == [bool(a > b) for a, b in zip(q_demo.tolist(), q_pi.tolist())]
+    assert not mask[:10].any()
+
+
+def test_bc_loss_is_the_sum_of_squared_errors_over_kept_rows_and_zero_on_agent_rows():
+    pi, a = torch.randn(8, 4), torch.randn(8, 4)
+    is_demo = torch.tensor([False] * 5 + [True] * 3)
+    expected = ((pi[5:] - a[5:]) ** 2).sum()
+    torch.testing.assert_close(oe.bc_loss(pi, a, is_demo), expected)
+    a_changed = a.clone()
+    a_changed[:5] += 10.0                                    # agent rows do not matter
+    torch.testing.assert_close(oe.bc_loss(pi, a_changed, is_demo), expected)
+    assert oe.bc_loss(pi, a, torch.zeros(8, dtype=torch.bool)) == 0.0
+
+
+def mixed_batch(n=64, n_demo=16, seed=0):
+    rng = np.random.default_rng(seed)
+    return {"o": rng.normal(size=(n, 5)).astype(np.float32), "g": rng.normal(size=(n, 3)).astype(np.float32),
+            "o2": rng.normal(size=(n, 5)).astype(np.float32), "u": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+            "r": -rng.integers(0, 2, n).astype(np.float32), "is_demo": np.arange(n) >= n - n_demo}
+
+
+def agent_pair(**kw):
+    cfg = oe.Config(env="FetchPickAndPlace", demos="given.npz", hidden=32, layers=2, demo_rows=16,
+                    batch_size=64, **kw).resolved()
+    torch.manual_seed(0)
+    agent = oe.Agent(cfg, {"o": 5, "g": 3, "u": 2, "T": 10})
+    return cfg, agent
+
+
+def actor_grads(agent):
+    return torch.cat([p.grad.flatten() for p in agent.actor.parameters()])
+
+
+def test_turning_the_bc_loss_on_changes_the_actors_gradient_by_lambda2_grad_l_bc():
+    """The OpenAI baselines bug computed L_BC and then overwrote it: here it must reach the actor."""
+    cfg, agent_on = agent_pair(bc=True, qfilter=False)
+    agent_off = copy.deepcopy(agent_on)
+    agent_off.cfg = dataclasses_replace(cfg, bc=False)
+    probe = copy.deepcopy(agent_on)
+    batch = mixed_batch()
+    agent_on.update(batch)
+    agent_off.update(batch)
+    diff = actor_grads(agent_on) - actor_grads(agent_off)
+    assert diff.abs().max() > 1e-6
+    # the difference is exactly lambda2 * grad L_BC, evaluated at the same parameters
+    x = probe.inputs(batch["o"], batch["g"])
+    l_bc = oe.bc_loss(probe.actor(x), torch.from_numpy(batch["u"]), torch.from_numpy(batch["is_demo"]))
+    grad = torch.autograd.grad(cfg.lambda2 * l_bc, list(probe.actor.parameters()))
+    torch.testing.assert_close(diff, torch.cat([g.flatten() for g in grad]), atol=1e-6, rtol=1e-4)
+
+
+def dataclasses_replace(cfg, **kw):
+    import dataclasses
+    return dataclasses.replace(cfg, **kw)
+
+
+def test_the_q_filter_keeps_exactly_the_demo_rows_whose_action_beats_the_actors():
+    cfg, agent = agent_pair(bc=True, qfilter=True)
+    batch = mixed_batch()
+    probe = copy.deepcopy(agent)
+    # the actor step sees the critic after the critic step: reproduce that critic
+    probe_cfg = probe.cfg
+    stats = agent.update(batch)
+    probe.critic.load_state_dict(agent.critic.state_dict())
+    d = batch["is_demo"]
+    x = probe.inputs(batch["o"][d], batch["g"][d])
+    with torch.no_grad():
+        mask = oe.q_filter_mask(probe.critic(x, torch.from_numpy(batch["u"][d])), probe.critic(x, probe.actor(x)))
+    assert stats["qfilter_accept"] == pytest.approx(mask.float().mean().item())
+    assert probe_cfg.qfilter
+
+
+def test_bc_never_acts_without_demo_rows():
+    cfg, agent_on = agent_pair(bc=True, qfilter=False)
+    agent_off = copy.deepcopy(agent_on)
+    agent_off.cfg = dataclasses_replace(cfg, bc=False)
+    batch = mixed_batch(n_demo=0)
+    agent_on.update(batch)
+    agent_off.update(batch)
+    torch.testing.assert_close(actor_grads(agent_on), actor_grads(agent_off))
+
+
+def test_mixed_minibatch_takes_n_d_rows_from_the_demo_buffer(pick_file, pick_env):
+    dims = dims_of(pick_env)
+    d = demos.load(pick_file, PICK, dims)
+    demo_buf = oe.demo_buffer(d, dims)
+    agent_buf = oe.EpisodeBuffer(10, dims)
+    agent_buf.store({"o": d.o * 0 + 7.0, "ag": d.ag, "g": d.g, "u": d.u})     # agent rows: o == 7
+    cfg = oe.Config(env="FetchPickAndPlace", demos=pick_file).resolved()
+    b = oe.sample_minibatch(cfg, agent_buf, demo_buf, oe.goal_reward_fn(pick_env), np.random.default_rng(0))
+    assert len(b["o"]) == cfg.batch_size == 1024 and b["is_demo"].sum() == cfg.demo_rows == 128
+    assert (b["o"][~b["is_demo"]] == 7.0).all() and not (b["o"][b["is_demo"]] == 7.0).all(1).any()
+
+
+# -- resets to demonstration states ------------------------------------------------------------
+
+def test_a_reset_to_a_demo_state_reproduces_that_demos_recorded_observation(pick_file, pick_env):
+    d = demos.load(pick_file, PICK, dims_of(pick_env))
+    pick_env.reset(seed=0)
+    for episode, t in [(0, 0), (1, 17), (3, 49), (2, 50)]:
+        obs = demos.set_sim_state(pick_env, d.state_at(episode, t), goal=d.ag[episode, -1])
+        np.testing.assert_allclose(obs["observation"], d.o[episode, t], atol=1e-5)
+        np.testing.assert_allclose(obs["achieved_goal"], d.ag[episode, t], atol=1e-5)
+        np.testing.assert_allclose(obs["desired_goal"], d.ag[episode, -1], atol=1e-6)
+
+
+def test_reset_to_demo_state_samples_a_demo_and_uses_its_final_achieved_goal(pick_file, pick_env):
+    d = demos.load(pick_file, PICK, dims_of(pick_env))
+    pick_env.reset(seed=0)
+    obs = oe.reset_to_demo_state(pick_env, d, np.random.default_rng(5))
+    rng = np.random.default_rng(5)
+    episode, t = int(rng.integers(len(d.u))), int(rng.integers(d.u.shape[1]))
+    np.testing.assert_allclose(obs["observation"], d.o[episode, t], atol=1e-5)
+    np.testing.assert_allclose(pick_env.unwrapped.goal, d.ag[episode, -1], atol=1e-6)
+
+
+def test_evaluation_never_starts_from_a_demo_state(pick_file, pick_env):
+    cfg = oe.Config(env="FetchPickAndPlace", demos=pick_file, hidden=8, layers=1).resolved()
+    dims = dims_of(pick_env)
+    agent = oe.Agent(cfg, dims)
+    d = demos.load(pick_file, PICK, dims)
+    _, stats = oe.rollout([pick_env], agent, dims, np.random.default_rng(0), explore=True, demos=d, reset_prob=1.0)
+    assert stats["from_demo"].all()
+    calls = []
+    original = oe.reset_to_demo_state
+    oe.reset_to_demo_state = lambda *a: calls.append(a) or original(*a)
+    try:
+        oe.evaluate([pick_env], agent, dims, 2, np.random.default_rng(0))
+    finally:
+        oe.reset_to_demo_state = original
+    assert calls == []
+
+
+# -- the demonstrators -------------------------------------------------------------------------
+
+def test_pick_and_place_demonstrator_succeeds_at_least_95_percent():
+    _, meta = demos.record(PICK, 100, seed=123, keep_failures=True)
+    assert meta["demonstrator_success_rate"] >= 0.95
+
+
+def test_push_demonstrator_succeeds_at_least_90_percent():
+    _, meta = demos.record("FetchPush-v4", 60, seed=123, keep_failures=True)
+    assert meta["demonstrator_success_rate"] >= 0.9
+
+
+def test_demo_files_keep_only_successes_and_record_how_they_were_made(pick_file):
+    with np.load(pick_file, allow_pickle=False) as f:
+        assert f["success"].all() and len(f["success"]) == 4
+        meta = json.loads(str(f["meta"]))
+        assert f["qpos"].shape[:2] == (4, 51) and f["mocap_pos"].shape[2:] == (1, 3)
+    assert meta["env_id"] == PICK and meta["horizon"] == 50 and "mujoco" in meta["versions"]
+
+
+# -- bad demo files: one line naming the problem --------------------------------------------------
+
+def rewrite(src, dst, **changes):
+    with np.load(src, allow_pickle=False) as f:
+        data = {k: f[k] for k in f.files}
+    for k, v in changes.items():
+        if v is None:
+            del data[k]
+        else:
+            data[k] = v(data[k]) if callable(v) else v
+    np.savez(dst, **data)
+    return str(dst)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"actions": lambda a: a[:, :, :3]}, "actions has shape"),
+    ({"obs": lambda o: o[:, :, :10]}, "obs has shape"),
+    ({"actions": lambda a: np.where(np.arange(a.size).reshape(a.shape) == 5, np.nan, a)}, "NaN"),
+    ({"desired_goal": None}, "lacks 'desired_goal'"),
+    ({"meta": np.array(json.dumps({"env_id": "FetchReach-v4"}))}, "made on FetchReach-v4"),
+])
+def test_a_bad_demo_file_gives_a_one_line_error_naming_the_problem(pick_file, pick_env, tmp_path, changes, message):
+    bad = rewrite(pick_file, tmp_path / "bad.npz", **changes)
+    with pytest.raises(oe.UsageError) as e:
+        demos.load(bad, PICK, dims_of(pick_env))
+    assert message in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_missing_or_unreadable_demo_file_is_a_usage_error(tmp_path, pick_env):
+    with pytest.raises(oe.UsageError, match="no demo file"):
+        demos.load(str(tmp_path / "nope.npz"), PICK, dims_of(pick_env))
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(oe.UsageError, match="cannot read"):
+        demos.load(str(tmp_path / "junk.npz"), PICK, dims_of(pick_env))
+
+
+def test_openai_baselines_demo_files_are_imported_but_refuse_resets(pick_file, pick_env, tmp_path):
+    d = demos.load(pick_file, PICK, dims_of(pick_env))
+    E, T = d.u.shape[:2]
+    obs = np.empty((E, T + 1), object)
+    info = np.empty((E, T), object)
+    for e in range(E):
+        for t in range(T + 1):
+            obs[e, t] = {"observation": d.o[e, t], "achieved_goal": d.ag[e, t], "desired_goal": d.g[e, min(t, T - 1)]}
+        for t in range(T):
+            info[e, t] = {"is_success": np.array(1.0 if t == T - 1 else 0.0)}
+    path = str(tmp_path / "baselines.npz")
+    np.savez(path, obs=obs, acs=d.u, info=info)
+    imported = demos.load(path, PICK, dims_of(pick_env))
+    np.testing.assert_array_equal(imported.o, d.o)
+    np.testing.assert_array_equal(imported.u, d.u)
+    assert imported.success.all() and imported.states is None
+    cfg = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E)
+    with pytest.raises(oe.UsageError, match="no simulator states.*--no-resets"):
+        demos.load_for_run(cfg, pick_env, dims_of(pick_env))
+    cfg_no_resets = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E, resets=False)
+    assert len(demos.load_for_run(cfg_no_resets, pick_env, dims_of(pick_env)).u) == E
