@@ -42,9 +42,11 @@ Run:  python oe.py --env BitFlip --n-bits 10        (DDPG + HER on the toy)
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
@@ -176,7 +178,8 @@ def make_env(cfg: Config) -> gym.Env:
     if gid == "BitFlip-v0":
         import bitflip  # noqa: F401  (registers BitFlip-v0)
         return gym.make(gid, n_bits=cfg.n_bits, max_episode_steps=cfg.n_bits)
-    import gymnasium_robotics
+    with contextlib.redirect_stderr(io.StringIO()):     # its import prints a notice about Adroit envs
+        import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
     return consistent_observations(gym.make(gid))
 
@@ -828,6 +831,18 @@ def play(path: str, given: dict) -> float:
     return evaluate(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
 
 
+def cli(argv=None) -> int:
+    """main() with bad input reported as one line on stderr and exit status 2."""
+    try:
+        return main(argv)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; continue with --resume", file=sys.stderr)
+        return 130
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
@@ -857,11 +872,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except UsageError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except KeyboardInterrupt:
-        print("interrupted; continue with --resume", file=sys.stderr)
-        sys.exit(130)
+    import oe   # run as the module `oe`, so that demos.py and this file share one UsageError
+    sys.exit(oe.cli())

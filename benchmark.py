@@ -1,0 +1,131 @@
+"""Where the time goes: physics, env, rollout loop, optimisation step, full training; and peak memory.
+
+    python benchmark.py --env FetchPickAndPlace            # the paper's method (demos, batch 1024)
+    python benchmark.py --env FetchPush --demos none       # HER alone (batch 256)
+    python benchmark.py --env FetchPush --out results/benchmark.md
+
+Rows, each as steps/s and as a ratio to the physics floor:
+  (a) physics floor: raw mujoco.mj_step x the env's substeps (what one env step must cost at least)
+  (b) the env through Gymnasium (gym.make, wrappers included), random actions
+  (c) oe.py's rollout loop without optimisation (batched actor, exploration noise, recording)
+  (d) full training at the configured ratio of optimisation steps to env steps
+  (e) one optimisation step of oe.py at batch 256 and at batch 1024 (with demo rows when demos are on)
+Any flag of oe.py's Config is accepted (e.g. --num-envs, --hidden, --torch-threads).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import resource
+import sys
+import time
+
+import mujoco
+import numpy as np
+import torch
+
+import oe
+
+
+def rate(fn, n: int, min_seconds: float) -> float:
+    """Calls per second of fn(), repeated in rounds of n until min_seconds have passed."""
+    fn()                                              # warm-up
+    calls, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < min_seconds:
+        for _ in range(n):
+            fn()
+        calls += n
+    return calls / (time.perf_counter() - t0)
+
+
+def physics_floor(env, seconds: float) -> float | None:
+    u = env.unwrapped
+    if not hasattr(u, "model"):
+        return None
+    env.reset(seed=0)
+    substeps = u.n_substeps
+    return rate(lambda: mujoco.mj_step(u.model, u.data, nstep=substeps), 50, seconds)
+
+
+def gym_env_rate(env, seconds: float) -> float:
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (1000,) + env.action_space.shape).astype(np.float32)
+    i = [0]
+
+    def step():
+        i[0] += 1
+        if i[0] % env.spec.max_episode_steps == 0:
+            env.reset()
+        env.step(actions[i[0] % 1000])
+    return rate(step, 50, seconds)
+
+
+def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
+    run = oe.Run(cfg)
+    cfg, dims = run.cfg, run.dims
+    env = oe.make_env(cfg)
+    steps_per_rollout = len(run.envs) * dims["T"]
+    rows = [("(a) physics floor (mj_step x substeps)", physics_floor(env, seconds)),
+            ("(b) env step through Gymnasium", gym_env_rate(env, seconds))]
+
+    def one_rollout():
+        ep, _ = oe.rollout(run.envs, run.agent, dims, run.rng, explore=True, demos=run.demos,
+                           reset_prob=cfg.reset_prob if (cfg.resets and run.demos is not None) else 0.0)
+        run.buffer.store(ep)
+    rows.append(("(c) oe.py rollout loop, no optimisation", rate(one_rollout, 1, seconds) * steps_per_rollout))
+
+    def train_cycle():
+        one_rollout()
+        for _ in range(cfg.optim_steps):
+            run.agent.update(oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, run.rng))
+        run.agent.update_targets()
+    rows.append((f"(d) training, {cfg.optim_steps} optim steps per {steps_per_rollout} env steps",
+                 rate(train_cycle, 1, 2 * seconds) * steps_per_rollout))
+
+    for batch_size in (256, 1024):
+        c = dataclasses.replace(cfg, batch_size=batch_size)
+        batch = oe.sample_minibatch(c, run.buffer, run.demo_buf, run.reward_fn, run.rng)
+        label = f"(e) one optimisation step, batch {batch_size}" + (", with demo rows" if run.demo_buf else "")
+        rows.append((label, rate(lambda: run.agent.update(batch), 5, seconds)))
+    return rows
+
+
+def table(cfg: oe.Config, rows, floor) -> str:
+    lines = [f"{oe.env_id(cfg.env)}, method {cfg.method_name()}, {cfg.num_envs} envs, torch threads "
+             f"{cfg.torch_threads}; {platform.processor() or platform.machine()}, {platform.node()}, "
+             f"python {platform.python_version()}, torch {torch.__version__}, mujoco {mujoco.__version__}",
+             "", "| measure | per second | ratio to (a) |", "|---|---:|---:|"]
+    for name, value in rows:
+        ratio = f"{value / floor:.2f}" if (floor and value and name[1] in "bcd") else ""
+        lines.append(f"| {name} | {value:,.0f} | {ratio} |" if value else f"| {name} | n/a | |")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    lines += ["", f"peak memory (max RSS): {peak:.0f} MiB"]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = oe.build_parser()
+    p.description = __doc__.split("\n")[0]
+    p.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
+    p.add_argument("--out", help="also write the table to this file")
+    args = p.parse_args(argv)
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(oe.Config) if hasattr(args, f.name)}
+    given.setdefault("run_dir", "/tmp/oe-benchmark")
+    cfg = oe.config_from_args(given)
+    rows = measure(cfg, args.seconds)
+    text = table(cfg, rows, rows[0][1])
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except oe.UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,143 @@
+"""The command line: reproducible, resumable, and bad input is one line and a non-zero exit."""
+import csv
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import oe
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3", "--hidden", "16",
+        "--layers", "1", "--test-episodes", "4", "--no-progress", "--her-strategy", "future"]
+
+
+def run_cli(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "oe.py"), *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def rows(run_dir):
+    with open(os.path.join(run_dir, "progress.csv")) as f:
+        return [{k: v for k, v in r.items() if k not in oe.TIMING_FIELDS} for r in csv.DictReader(f)]
+
+
+def params(run_dir):
+    ckpt = oe.load_checkpoint(run_dir)
+    return {f"{net}.{k}": v for net in ("actor", "critic", "actor_targ", "critic_targ")
+            for k, v in ckpt["agent"][net].items()}
+
+
+def assert_same_networks(a, b):
+    pa, pb = params(a), params(b)
+    assert pa.keys() == pb.keys()
+    for k in pa:
+        assert torch.equal(pa[k], pb[k]), k
+
+
+def test_same_seed_gives_identical_logged_figures_and_networks(tmp_path):
+    for name in ("a", "b"):
+        oe.main(TINY + ["--epochs", "2", "--seed", "3", "--run-dir", str(tmp_path / name)])
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+    assert_same_networks(tmp_path / "a", tmp_path / "b")
+    oe.main(TINY + ["--epochs", "2", "--seed", "4", "--run-dir", str(tmp_path / "c")])
+    assert rows(tmp_path / "a") != rows(tmp_path / "c")
+
+
+def test_a_stopped_and_resumed_run_ends_exactly_like_the_run_that_never_stopped(tmp_path):
+    oe.main(TINY + ["--epochs", "4", "--run-dir", str(tmp_path / "whole")])
+    oe.main(TINY + ["--epochs", "2", "--run-dir", str(tmp_path / "split")])
+    oe.main(["--resume", str(tmp_path / "split"), "--epochs", "4"])
+    assert rows(tmp_path / "whole") == rows(tmp_path / "split")
+    assert_same_networks(tmp_path / "whole", tmp_path / "split")
+
+
+def test_resume_with_demos_and_resets_is_exact(tmp_path):
+    import demos
+    demo_file = str(tmp_path / "pick.npz")
+    demos.save(demo_file, *demos.record("FetchPickAndPlace-v4", 3, seed=1))
+    args = ["--env", "FetchPickAndPlace", "--demos", demo_file, "--n-demos", "3", "--cycles", "1",
+            "--optim-steps", "2", "--batch-size", "32", "--demo-rows", "8", "--hidden", "16", "--layers", "1",
+            "--test-episodes", "2", "--reset-prob", "0.5", "--no-progress"]
+    oe.main(args + ["--epochs", "3", "--run-dir", str(tmp_path / "whole")])
+    oe.main(args + ["--epochs", "1", "--run-dir", str(tmp_path / "split")])
+    oe.main(["--resume", str(tmp_path / "split"), "--epochs", "3"])
+    assert rows(tmp_path / "whole") == rows(tmp_path / "split")
+    assert_same_networks(tmp_path / "whole", tmp_path / "split")
+    assert float(rows(tmp_path / "whole")[-1]["qfilter_accept"]) >= 0.0
+
+
+def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_path):
+    d = tmp_path / "run"
+    oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    assert {"progress.csv", "success.png", "config.json", "checkpoint.pt"} <= set(os.listdir(d))
+    ckpt = oe.load_checkpoint(str(d))
+    assert {"agent", "buffer", "rng", "torch_rng", "env_rngs", "config", "epoch"} <= set(ckpt)
+    assert set(ckpt["agent"]) >= {"actor_opt", "critic_opt", "o_norm", "g_norm"}
+    r = run_cli("--play", str(d / "checkpoint.pt"))
+    assert r.returncode == 0 and r.stdout.startswith("test success"), r.stderr
+
+
+def one_line_error(r, *words):
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in lines[0]
+
+
+def test_unknown_env_is_a_one_line_error():
+    one_line_error(run_cli("--env", "FetchJuggle"), "unknown env", "FetchJuggle")
+
+
+def test_zero_bits_is_a_one_line_error():
+    one_line_error(run_cli("--env", "BitFlip", "--n-bits", "0"), "--n-bits")
+
+
+def test_missing_checkpoint_is_a_one_line_error(tmp_path):
+    one_line_error(run_cli("--play", str(tmp_path / "nope.pt")), "no checkpoint")
+    one_line_error(run_cli("--resume", str(tmp_path)), "no checkpoint")
+
+
+def test_checkpoint_of_another_env_is_refused_and_nothing_is_overwritten(tmp_path):
+    d = tmp_path / "run"
+    oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    before = {f: (d / f).read_bytes() for f in os.listdir(d)}
+    one_line_error(run_cli("--play", str(d), "--env", "FetchReach"), "BitFlip-v0", "FetchReach-v4")
+    one_line_error(run_cli("--resume", str(d), "--env", "FetchReach"), "BitFlip-v0", "FetchReach-v4")
+    one_line_error(run_cli("--resume", str(d), "--gamma", "0.9"), "--gamma")
+    one_line_error(run_cli(*TINY, "--epochs", "1", "--run-dir", str(d)), "already holds a run", "--resume")
+    assert {f: (d / f).read_bytes() for f in os.listdir(d)} == before
+
+
+def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
+    one_line_error(run_cli("--play", str(tmp_path)), "cannot read checkpoint")
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--env", "FetchReach", "--n-bits", "5"], ["--n-bits", "BitFlip"]),
+    (["--env", "BitFlip", "--no-bc"], ["--bc", "demonstrations"]),
+    (["--env", "FetchPickAndPlace", "--demos", "none", "--no-qfilter"], ["--qfilter", "demonstrations"]),
+    (["--env", "FetchPickAndPlace", "--no-bc", "--qfilter"], ["--qfilter", "--no-bc"]),
+    (["--reset-prob", "1.5"], ["--reset-prob"]),
+    (["--her-strategy", "past"], ["--her-strategy"]),
+    (["--demos", "/nonexistent.npz", "--epochs", "1"], ["no demo file"]),
+])
+def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
+    one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)
+
+
+def test_a_full_1m_transition_fetch_buffer_checkpoints_in_about_136_mib(tmp_path):
+    """The checkpoint carries the replay buffer: o, ag (T+1 per episode) and g, u (T), as float32."""
+    dims = {"o": 25, "g": 3, "u": 4, "T": 50}
+    buf = oe.EpisodeBuffer(1_000_000 // dims["T"], dims)
+    buf.size = buf.max_episodes
+    path = tmp_path / "buffer.pt"
+    torch.save(buf.state_dict(), path)
+    mib = os.path.getsize(path) / 2 ** 20
+    expected = 4 * buf.max_episodes * (51 * (25 + 3) + 50 * (3 + 4)) / 2 ** 20
+    assert mib == pytest.approx(expected, rel=0.01) and 130 < mib < 140
