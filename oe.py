@@ -590,7 +590,7 @@ def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.rand
     while len(results) < n_episodes:
         _, stats = rollout(envs, agent, dims, rng, explore=False)
         results.extend(stats["success"])
-    return float(np.mean(results[:n_episodes]))
+    return float(np.mean(np.asarray(results[:n_episodes], np.float64)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -655,7 +655,7 @@ class Run:
         test_success = evaluate(self.eval_envs, self.agent, dims, cfg.test_episodes, self.rng)
         self.epoch += 1
         row = {"epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
-               "test_success": test_success, "train_success": float(np.mean(successes)),
+               "test_success": test_success, "train_success": float(np.mean(np.asarray(successes, np.float64))),
                "demo_reset_frac": float(np.mean(from_demo))}
         for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
             row[key] = float(np.mean([s[key] for s in stats])) if key in stats[0] else math.nan

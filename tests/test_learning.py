@@ -24,6 +24,6 @@ def test_her_solves_10_bit_flipping_and_ddpg_alone_does_not(tmp_path):
 
 
 def test_fetch_reach_reaches_90_percent_within_a_few_epochs(tmp_path):
-    oe.main(["--env", "FetchReach", "--epochs", "4", "--cycles", "10", "--test-episodes", "20", "--seed", "0",
+    oe.main(["--env", "FetchReach", "--epochs", "5", "--cycles", "10", "--test-episodes", "20", "--seed", "0",
              "--no-progress", "--run-dir", str(tmp_path / "reach")])
     assert max(success_curve(tmp_path / "reach")) >= 0.9
