@@ -1,0 +1,94 @@
+"""Median learning curves over seeds, and a summary table, for a results folder.
+
+    python plot_results.py results/pick_and_place
+
+reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
+<folder>/success.png (median test success over seeds against env steps, with the min-max band) and
+<folder>/summary.md (per variant and seed: env steps and wall time until the mean of 5 consecutive
+evaluations first reaches 0.9, the lowest success after that, and the final success).
+"""
+from __future__ import annotations
+
+import csv
+import glob
+import os
+import sys
+
+import numpy as np
+
+TARGET = 0.9          # the success level of the issue's goal
+WINDOW = 5            # consecutive evaluations averaged before comparing with TARGET
+ORDER = ("oe", "her", "no-bc", "no-qfilter", "no-resets")
+
+
+def read(path: str) -> dict:
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", "test_success", "wall_s")}
+
+
+def time_to_target(run: dict) -> tuple[float, float, float] | None:
+    """(env steps, wall seconds, lowest success afterwards) when the WINDOW-mean first reaches TARGET."""
+    s = run["test_success"]
+    for i in range(WINDOW - 1, len(s)):
+        if s[i - WINDOW + 1:i + 1].mean() >= TARGET:
+            return run["env_steps"][i], run["wall_s"][i], s[i + 1:].min() if i + 1 < len(s) else np.nan
+    return None
+
+
+def load(folder: str) -> dict:
+    variants = {}
+    for d in sorted(glob.glob(os.path.join(folder, "*", ""))):
+        runs = {os.path.basename(p)[4:-4]: read(p) for p in sorted(glob.glob(os.path.join(d, "seed*.csv")))}
+        if runs:
+            variants[os.path.basename(os.path.dirname(d))] = runs
+    return dict(sorted(variants.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
+
+
+def plot(variants: dict, path: str, title: str):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name, runs in variants.items():
+        n = min(len(r["env_steps"]) for r in runs.values())
+        steps = next(iter(runs.values()))["env_steps"][:n]
+        s = np.stack([r["test_success"][:n] for r in runs.values()])
+        line, = ax.plot(steps, np.median(s, 0), label=f"{name} (median of {len(runs)})")
+        ax.fill_between(steps, s.min(0), s.max(0), color=line.get_color(), alpha=0.15)
+    ax.axhline(TARGET, color="grey", lw=0.8, ls=":")
+    ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def summary(variants: dict) -> str:
+    lines = [f"| variant | seed | env steps to {TARGET} ({WINDOW}-eval mean) | wall time | lowest after | "
+             f"final (last {WINDOW}) | steps run |", "|---|---|---:|---:|---:|---:|---:|"]
+    for name, runs in variants.items():
+        for seed, r in runs.items():
+            hit = time_to_target(r)
+            reach = (f"{hit[0]:,.0f} | {hit[1] / 60:.1f} min | {hit[2]:.2f}" if hit else "not reached | | ")
+            lines.append(f"| {name} | {seed} | {reach} | {r['test_success'][-WINDOW:].mean():.2f} | "
+                         f"{r['env_steps'][-1]:,.0f} |")
+    return "\n".join(lines)
+
+
+def main(folder: str) -> int:
+    variants = load(folder)
+    if not variants:
+        print(f"error: no <variant>/seed<k>.csv files under {folder}", file=sys.stderr)
+        return 2
+    plot(variants, os.path.join(folder, "success.png"), os.path.basename(os.path.normpath(folder)))
+    text = summary(variants)
+    with open(os.path.join(folder, "summary.md"), "w") as f:
+        f.write(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "results/pick_and_place"))
