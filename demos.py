@@ -110,7 +110,54 @@ def push_policy(obs: dict) -> np.ndarray:
     return _move(np.concatenate([behind, [block[2] + PUSH_HOVER]]) - grip, CLOSE)
 
 
-DEMONSTRATORS = {"FetchPickAndPlace-v4": pick_and_place_policy, "FetchPush-v4": push_policy}
+PLACED = 0.02               # m from its target: a block counts as placed (the task allows 0.05)
+RELEASE = 0.008             # m from its target: open the fingers
+CLEARANCE = 0.035           # m above its target a carried block travels (clears the tower below it)
+LEVEL = 0.01                # m: below travel height by more than this, go straight up first
+GRASPED_MIN = 0.02          # finger sum (m) below which the fingers closed on nothing
+FINGER_CLEARANCE = 0.08     # m above the highest block the open gripper travels sideways
+
+
+def stack_policy(obs: dict) -> np.ndarray:
+    """Stack the blocks in order: take the lowest block not on its target, carry it up, over and down
+    onto the tower, let go; go up before moving sideways. Stateless: a dropped or knocked block
+    is simply the next one not at its target, and is picked up again."""
+    o, goal = obs["observation"], obs["desired_goal"]
+    n = len(goal) // 3
+    grip, width = o[0:3], o[3 + 6 * n:5 + 6 * n].sum()
+    blocks, targets = o[3:3 + 3 * n].reshape(n, 3), goal.reshape(n, 3)
+    rel = blocks - grip                                        # (n, 3)
+    in_hand = (np.linalg.norm(rel[:, :2], axis=1) < ALIGN_XY) & (np.abs(rel[:, 2]) < GRASP_Z)
+    holding = in_hand & (GRASPED_MIN < width < GRASPED_WIDTH)
+    error = np.linalg.norm(blocks - targets, axis=1)
+    if holding.any() and error[holding.argmax()] > RELEASE:   # carry what is in hand until it is placed
+        i = int(holding.argmax())
+    elif (error > PLACED).any():
+        i = int(np.flatnonzero(error > PLACED)[0])             # the lowest block not on the tower
+    else:                                                      # tower done: open and back off upwards
+        return _move(np.array([0.0, 0.0, blocks[:, 2].max() + FINGER_CLEARANCE - grip[2]]), OPEN)
+    block, target = blocks[i], targets[i]
+    if holding[i]:
+        if error[i] < RELEASE:
+            return _move(np.zeros(3), OPEN)
+        travel = target[2] + CLEARANCE
+        if np.linalg.norm(target[:2] - block[:2]) > ALIGN_XY:  # not above the tower yet
+            if block[2] < travel - LEVEL:
+                return _move(np.array([0.0, 0.0, travel - block[2]]), CLOSE)
+            return _move(np.array([*(target[:2] - block[:2]), travel - block[2]]), CLOSE)
+        return _move(target - block, CLOSE)                    # above it: down onto the tower
+    if in_hand[i]:
+        return _move(rel[i], CLOSE)
+    if np.linalg.norm(rel[i, :2]) < ALIGN_XY:
+        return _move(rel[i], OPEN)
+    safe = blocks[:, 2].max() + FINGER_CLEARANCE               # fly above every block, open
+    if grip[2] < safe - LEVEL and np.linalg.norm(rel[i, :2]) > 2 * ALIGN_XY:
+        return _move(np.array([0.0, 0.0, safe - grip[2]]), OPEN)
+    return _move(np.array([*(block[:2] - grip[:2]), max(safe, block[2] + HOVER) - grip[2]]), OPEN)
+
+
+DEMONSTRATORS = {"FetchPickAndPlace-v4": pick_and_place_policy, "FetchPush-v4": push_policy,
+                 **{f"FetchStack{n}-v0": stack_policy for n in range(1, 7)}}
 
 
 def has_demonstrator(gid: str) -> bool:

@@ -36,8 +36,8 @@ N_SUBSTEPS = 20                          # as every Fetch task: 20 x 2 ms per st
 DISTANCE_THRESHOLD = 0.05                # m, as FetchPickAndPlace
 OBJ_RANGE = 0.15                         # m, blocks start within this of the gripper's start (x and y)
 TARGET_RANGE = 0.15                      # m, the tower's base lies within this (x and y)
-MIN_SEPARATION = 0.08                    # m between starting blocks and from the tower's base:
-                                         # 5 cm blocks at any yaw need 7.1 cm, plus room for fingers
+MIN_SEPARATION = 0.1                     # m between starting blocks and from the tower's base: the
+                                         # open fingers span about 12 cm around the block they grasp
 MIN_GRIPPER_DISTANCE = 0.1               # m from the gripper's start (FetchPickAndPlace uses 0.1)
 BLOCK_COLOURS = [(0.8, 0.2, 0.2, 1), (0.2, 0.6, 0.2, 1), (0.2, 0.3, 0.8, 1),
                  (0.85, 0.7, 0.1, 1), (0.6, 0.2, 0.7, 1), (0.1, 0.7, 0.7, 1)]

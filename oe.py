@@ -74,6 +74,8 @@ class Config:
     # task
     env: str = F("FetchPickAndPlace", "task: BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace")
     n_bits: int = F(10, "n, the number of bits of BitFlip (its horizon is n too)")
+    reward: str = F("sparse", "FetchStack's reward: sparse (0 when every block is placed, else -1) or step "
+                    "(minus the number of blocks not placed)")
     seed: int = F(0, "one seed for python, numpy, torch, the envs and every sampler")
     # training loop, in the units of the HER paper
     epochs: int = F(50, "epochs; the test success rate is evaluated after each")
@@ -162,7 +164,8 @@ class UsageError(Exception):
 # ----------------------------------------------------------------------------------------------
 
 ENV_IDS = {"BitFlip": "BitFlip-v0", "FetchReach": "FetchReach-v4", "FetchPush": "FetchPush-v4",
-           "FetchSlide": "FetchSlide-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4"}
+           "FetchSlide": "FetchSlide-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4",
+           "FetchStack": "FetchStack2-v0", **{f"FetchStack{n}": f"FetchStack{n}-v0" for n in range(1, 7)}}
 
 
 def env_id(name: str) -> str:
@@ -178,6 +181,9 @@ def make_env(cfg: Config) -> gym.Env:
     if gid == "BitFlip-v0":
         import bitflip  # noqa: F401  (registers BitFlip-v0)
         return gym.make(gid, n_bits=cfg.n_bits, max_episode_steps=cfg.n_bits)
+    if gid.startswith("FetchStack"):
+        import fetch_stack  # noqa: F401  (registers FetchStack1-v0 ... FetchStack6-v0)
+        return gym.make(gid, reward_type=cfg.reward)
     with contextlib.redirect_stderr(io.StringIO()):     # its import prints a notice about Adroit envs
         import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
@@ -794,6 +800,10 @@ def config_from_args(given: dict) -> Config:
     env_id(cfg.env)
     if env_id(cfg.env) != "BitFlip-v0" and "n_bits" in given:
         raise UsageError("--n-bits applies only to --env BitFlip")
+    if not env_id(cfg.env).startswith("FetchStack") and "reward" in given:
+        raise UsageError("--reward applies only to --env FetchStack")
+    if cfg.reward not in ("sparse", "step"):
+        raise UsageError(f"--reward must be sparse or step, got {cfg.reward!r}")
     if cfg.n_bits < 1:
         raise UsageError(f"--n-bits must be at least 1, got {cfg.n_bits}")
     if cfg.her_strategy not in ("final", "future"):
