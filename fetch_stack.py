@@ -44,7 +44,7 @@ BLOCK_COLOURS = [(0.8, 0.2, 0.2, 1), (0.2, 0.6, 0.2, 1), (0.2, 0.3, 0.8, 1),
 INITIAL_QPOS = {"robot0:slide0": 0.405, "robot0:slide1": 0.48, "robot0:slide2": 0.0}
 GRIPPER_START_OFFSET = np.array([-0.498, 0.005, -0.431 + 0.2])   # FetchPickAndPlace's _env_setup
 GRIPPER_DOWN = np.array([1.0, 0.0, 1.0, 0.0])
-DEFAULT_CAMERA = {"distance": 1.6, "azimuth": 150.0, "elevation": -25.0, "lookat": (1.3, 0.75, 0.5)}
+DEFAULT_CAMERA = {"distance": 1.0, "azimuth": 150.0, "elevation": -30.0, "lookat": (1.3, 0.75, 0.45)}
 
 
 def fetch_assets_dir() -> str:
@@ -111,10 +111,11 @@ class FetchStackEnv(gym.Env):
         block_joints = [joint(f"object{i}:joint") for i in range(self.n_blocks)]
         self._block_qpos = np.array([m.jnt_qposadr[j] for j in block_joints])
         self._block_qvel = np.array([m.jnt_dofadr[j] for j in block_joints])
-        fingers = [joint("robot0:l_gripper_finger_joint"), joint("robot0:r_gripper_finger_joint")]
+        # in model order, as gymnasium-robotics' robot_get_obs reads them
+        fingers = sorted([joint("robot0:l_gripper_finger_joint"), joint("robot0:r_gripper_finger_joint")])
         self._finger_qpos = np.array([m.jnt_qposadr[j] for j in fingers])
         self._finger_qvel = np.array([m.jnt_dofadr[j] for j in fingers])
-        assert m.nu == 2, "the model's only actuators are the two fingers, in this order"
+        self._actuated_qpos = m.jnt_qposadr[m.actuator_trnid[:, 0]]     # the two finger actuators' joints
         self._gripper_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "robot0:gripper_link")
         self.dt = N_SUBSTEPS * m.opt.timestep
         self._vel = np.zeros(6)
@@ -216,7 +217,7 @@ class FetchStackEnv(gym.Env):
         m, d = self.model, self.data
         # as every Fetch task: finger targets relative to where the fingers are, and the mocap body
         # (welded to the gripper) moved by at most 5 cm from the gripper, pointing down
-        d.ctrl[:] = d.qpos[self._finger_qpos] + action[3]
+        d.ctrl[:] = d.qpos[self._actuated_qpos] + action[3]
         d.mocap_pos[0] = d.xpos[self._gripper_body] + action[:3] * 0.05
         d.mocap_quat[0] = d.xquat[self._gripper_body] + GRIPPER_DOWN
         mujoco.mj_step(m, d, nstep=N_SUBSTEPS)
@@ -228,9 +229,8 @@ class FetchStackEnv(gym.Env):
         return obs, reward, False, False, info
 
     def render(self):
-        for i, s in enumerate(self._target_sites):
-            self.model.site_pos[s] = self.goal[3 * i:3 * i + 3]
-        mujoco.mj_forward(self.model, self.data)
+        # world-body sites are static: MuJoCo never recomputes their positions, so place them directly
+        self.data.site_xpos[self._target_sites] = self.goal.reshape(-1, 3)
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
             self._camera = mujoco.MjvCamera()
@@ -249,3 +249,30 @@ for _n in range(1, MAX_BLOCKS + 1):
     if f"FetchStack{_n}-v0" not in gym.registry:
         gym.register(f"FetchStack{_n}-v0", entry_point=FetchStackEnv, kwargs={"n_blocks": _n},
                      max_episode_steps=STEPS_PER_BLOCK * _n)
+
+
+def render_pictures(n_blocks: int, out_dir: str, seed: int = 0) -> list[str]:
+    """PNG pictures of a reset and of the tower the scripted demonstrator builds from it."""
+    import demos
+    from PIL import Image
+    env = gym.make(f"FetchStack{n_blocks}-v0", render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    os.makedirs(out_dir, exist_ok=True)
+    paths = [os.path.join(out_dir, f"fetch_stack{n_blocks}_{name}.png") for name in ("reset", "tower")]
+    Image.fromarray(env.render()).save(paths[0])
+    for _ in range(env.spec.max_episode_steps):
+        obs, _, _, _, info = env.step(demos.stack_policy(obs))
+    Image.fromarray(env.render()).save(paths[1])
+    env.close()
+    return paths
+
+
+if __name__ == "__main__":
+    import argparse
+    p = argparse.ArgumentParser(description="Render a FetchStack reset and a finished tower (MUJOCO_GL=egl "
+                                            "on a machine without a screen).")
+    p.add_argument("--blocks", type=int, default=3)
+    p.add_argument("--out", default="docs")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    print("\n".join(render_pictures(args.blocks, args.out, args.seed)))
