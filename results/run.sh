@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# One learning run for a results folder:  results/run.sh GROUP VARIANT SEED [oe.py flags...]
+# Trains in runs/GROUP/VARIANT-sSEED (resuming its checkpoint if there is one), then copies the
+# curve to results/GROUP/VARIANT/seedSEED.csv and writes beside it seedSEED.txt: the command, the
+# commit, the machine and the wall time. The code runs from a snapshot of commit $OE_COMMIT
+# (default: HEAD), so that edits made while a queue of runs is going cannot change waiting runs.
+set -eu
+group=$1 variant=$2 seed=$3; shift 3
+repo=$(pwd)
+commit=${OE_COMMIT:-$(git rev-parse --short HEAD)}
+snap=/tmp/oe-snapshot-$commit
+[ -d "$snap" ] || { mkdir -p "$snap"; git archive "$commit" | tar -x -C "$snap"; }
+dir=$repo/runs/$group/$variant-s$seed
+out=$repo/results/$group/$variant
+mkdir -p "$out"
+cmd="python oe.py $* --seed $seed --no-progress"
+start=$(date -u +%FT%TZ); t0=$(date +%s)
+if [ -f "$dir/checkpoint.pt" ]; then
+  (cd "$snap" && python oe.py --resume "$dir" --no-progress)
+else
+  (cd "$snap" && python oe.py "$@" --seed "$seed" --run-dir "$dir" --no-progress)
+fi
+cp "$dir/progress.csv" "$out/seed$seed.csv"
+cat > "$out/seed$seed.txt" <<INFO
+command: $cmd
+commit:  $commit
+machine: $(uname -n), $(nproc) cores, $(python -c 'import platform; print(platform.processor() or platform.machine())'), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1
+started: $start
+wall:    $(( $(date +%s) - t0 )) s (this invocation; see wall_s in the CSV for the run's training time)
+INFO
