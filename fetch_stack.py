@@ -143,9 +143,8 @@ class FetchStackEnv(gym.Env):
 
     def blocks_at_target(self, achieved_goal, desired_goal) -> np.ndarray:
         """(..., N) booleans: block i within distance_threshold of target i."""
-        ag = np.asarray(achieved_goal).reshape(*np.shape(achieved_goal)[:-1], self.n_blocks, 3)
-        g = np.asarray(desired_goal).reshape(*np.shape(desired_goal)[:-1], self.n_blocks, 3)
-        return np.linalg.norm(ag - g, axis=-1) < self.distance_threshold
+        diff = (np.asarray(achieved_goal) - np.asarray(desired_goal)).reshape(*np.shape(achieved_goal)[:-1], -1, 3)
+        return np.sqrt(np.square(diff).sum(-1)) < self.distance_threshold
 
     def compute_reward(self, achieved_goal, desired_goal, info=None):
         at = self.blocks_at_target(achieved_goal, desired_goal)
@@ -223,9 +222,10 @@ class FetchStackEnv(gym.Env):
         mujoco.mj_step(m, d, nstep=N_SUBSTEPS)
         mujoco.mj_forward(m, d)
         obs = self._get_obs()
-        info = {"is_success": self._is_success(obs["achieved_goal"], self.goal),
-                "blocks_at_target": int(self.blocks_at_target(obs["achieved_goal"], self.goal).sum())}
-        reward = float(self.compute_reward(obs["achieved_goal"], self.goal, info))
+        at = self.blocks_at_target(obs["achieved_goal"], self.goal)      # once: reward and info share it
+        n_at = int(at.sum())
+        info = {"is_success": float(n_at == self.n_blocks), "blocks_at_target": n_at}
+        reward = (-float(n_at < self.n_blocks)) if self.reward_type == "sparse" else float(n_at - self.n_blocks)
         return obs, reward, False, False, info
 
     def render(self):
