@@ -347,7 +347,7 @@ def load_for_run(cfg: oe.Config, env, dims: dict) -> Demos:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="Write scripted demonstrations to a file.")
-    p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace or FetchPush")
+    p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace, FetchPush or FetchStack1 ... 6")
     p.add_argument("--episodes", type=int, default=100, help="successful episodes to keep")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the first episode's reset")
     p.add_argument("--out", required=True, help="the .npz file to write (never overwritten)")
@@ -366,8 +366,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except oe.UsageError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
+    sys.exit(oe.cli(main))

@@ -72,7 +72,8 @@ def F(default, help):
 @dataclass
 class Config:
     # task
-    env: str = F("FetchPickAndPlace", "task: BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace")
+    env: str = F("FetchPickAndPlace", "task: BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace, "
+                 "FetchStack (2 blocks) or FetchStack1 ... FetchStack6")
     n_bits: int = F(10, "n, the number of bits of BitFlip (its horizon is n too)")
     reward: str = F("sparse", "FetchStack's reward: sparse (0 when every block is placed, else -1) or step "
                     "(minus the number of blocks not placed)")
@@ -104,7 +105,7 @@ class Config:
     her_k: int = F(4, "k, relabelled goals per original one: a row is relabelled with prob k/(k+1) (HER: 4)")
     # demonstrations, Section IV
     demos: str = F("auto", "demo file (.npz); 'auto' makes and caches scripted ones where a demonstrator "
-                   "exists (FetchPickAndPlace, FetchPush); 'none' for none")
+                   "exists (FetchPickAndPlace, FetchPush, FetchStack); 'none' for none")
     n_demos: int = F(100, "demonstration episodes to use (paper: 100)")
     demo_rows: int = F(128, "N_D, rows of each minibatch taken from the demo buffer R_D (paper: 128)")
     lambda1: float | None = F(None, "lambda1, weight of the RL term grad J (None: 0.001 with demos, 1 without)")
@@ -623,7 +624,6 @@ class Run:
         self.eval_envs = [make_env(cfg) for _ in range(cfg.num_envs)]
         for i, env in enumerate(self.envs + self.eval_envs):
             env.reset(seed=cfg.seed * 10_000 + i)   # seeds each env's own generator once
-            env.action_space.seed(cfg.seed * 10_000 + i)
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
         self.agent = Agent(cfg, self.dims)
@@ -841,10 +841,11 @@ def play(path: str, given: dict) -> float:
     return evaluate(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
 
 
-def cli(argv=None) -> int:
-    """main() with bad input reported as one line on stderr and exit status 2."""
+def cli(main_fn=None, argv=None) -> int:
+    """Run a command's main (oe.py's by default) with bad input reported as one line on stderr and
+    exit status 2, never a traceback. demos.py and benchmark.py use it too."""
     try:
-        return main(argv)
+        return (main_fn or main)(argv)
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
