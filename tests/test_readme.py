@@ -1,0 +1,36 @@
+"""The README's equation-to-code map names functions that exist, at their current lines."""
+import inspect
+import os
+import re
+
+import oe
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def equation_map():
+    text = open(os.path.join(ROOT, "README.md")).read()
+    table = text.split("<!-- equation-map -->")[1].split("<!-- /equation-map -->")[0]
+    return re.findall(r"\| `([\w.]+)` \| (\d+)–(\d+) \|", table)
+
+
+def test_every_function_in_the_equation_map_exists_at_the_lines_given():
+    rows = equation_map()
+    assert len(rows) >= 15
+    stale = []
+    for name, start, end in rows:
+        obj = oe
+        for part in name.split("."):
+            assert hasattr(obj, part), f"README names oe.{name}, which does not exist"
+            obj = getattr(obj, part)
+        src, first = inspect.getsourcelines(obj)
+        if (int(start), int(end)) != (first, first + len(src) - 1):
+            stale.append(f"{name}: README says {start}–{end}, oe.py has {first}–{first + len(src) - 1}")
+    assert not stale, "update the README's equation map: " + "; ".join(stale)
+
+
+def test_the_quick_start_is_the_install_and_test_command_that_ci_runs():
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    ci = open(os.path.join(ROOT, ".ci", "run")).read()
+    assert "pip install -r requirements.txt && python oe.py" in readme
+    assert "pip install -r requirements.txt" in ci and "\npytest" in ci
