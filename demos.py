@@ -252,6 +252,19 @@ class Demos:
     states: dict | None      # STATE_KEYS -> (E, T+1, ...), None for baselines files
     meta: dict
 
+    def shard(self, rank: int, world: int) -> "Demos":
+        """Worker `rank` of `world` keeps demonstrations rank, rank + world, ... (all of them in one process)."""
+        if world == 1:
+            return self
+        if len(self.u) < world:
+            raise oe.UsageError(f"{len(self.u)} demonstrations cannot be split across {world} workers")
+        return self.subset(slice(rank, None, world))
+
+    def subset(self, episodes) -> "Demos":
+        """The demonstrations selected by `episodes` (a slice or index array)."""
+        return Demos(self.o[episodes], self.ag[episodes], self.g[episodes], self.u[episodes], self.success[episodes],
+                     None if self.states is None else {k: v[episodes] for k, v in self.states.items()}, self.meta)
+
     def state_at(self, episode: int, t: int) -> dict:
         if self.states is None:
             raise oe.UsageError("these demonstrations carry no simulator states, so resets to demo states "
@@ -340,9 +353,7 @@ def load_for_run(cfg: oe.Config, env, dims: dict) -> Demos:
         raise oe.UsageError(f"--n-demos {cfg.n_demos}, but {path} holds only {len(demos.u)} demonstrations")
     if cfg.resets and demos.states is None:
         demos.state_at(0, 0)            # raises the one-line refusal
-    n = cfg.n_demos
-    return Demos(demos.o[:n], demos.ag[:n], demos.g[:n], demos.u[:n], demos.success[:n],
-                 None if demos.states is None else {k: v[:n] for k, v in demos.states.items()}, demos.meta)
+    return demos.subset(slice(0, cfg.n_demos))
 
 
 def main(argv=None) -> int:

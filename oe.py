@@ -265,10 +265,13 @@ class Normalizer:
         self._refresh()
 
     def update(self, x: np.ndarray):
+        """Add a batch to the statistics; with several workers, every worker's batch (summed)."""
         x = x.reshape(-1, self.sum.shape[0]).astype(np.float64)
-        self.sum += x.sum(0)
-        self.sumsq += np.square(x).sum(0)
-        self.count += x.shape[0]
+        size = self.sum.shape[0]
+        sums = allreduce_sum(np.concatenate([x.sum(0), np.square(x).sum(0), [x.shape[0]]]))
+        self.sum += sums[:size]
+        self.sumsq += sums[size:2 * size]
+        self.count += int(sums[-1])
         self._refresh()
 
     def _refresh(self):
@@ -540,14 +543,42 @@ class Agent:
             getattr(self, name).load_state_dict(sd)
 
 
-def allreduce_grads(net: nn.Module):
-    """Average gradients over data-parallel workers (torchrun); nothing to do in one process."""
+def world() -> tuple[int, int]:
+    """(rank, number of workers): (0, 1) unless started by torchrun."""
     if torch.distributed.is_available() and torch.distributed.is_initialized():
-        world = torch.distributed.get_world_size()
-        for p in net.parameters():
-            if p.grad is not None:
-                torch.distributed.all_reduce(p.grad)
-                p.grad.div_(world)
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
+def allreduce_grads(net: nn.Module):
+    """Average gradients over data-parallel workers, in one flat all-reduce; nothing in one process."""
+    rank, n = world()
+    if n > 1:
+        grads = [p.grad for p in net.parameters()]
+        flat = torch.cat([g.flatten() for g in grads])
+        torch.distributed.all_reduce(flat)
+        flat /= n
+        offset = 0
+        for g in grads:
+            g.copy_(flat[offset:offset + g.numel()].view_as(g))
+            offset += g.numel()
+
+
+def allreduce_sum(x: np.ndarray) -> np.ndarray:
+    """Elementwise sum over workers of a float64 array; x itself in one process."""
+    if world()[1] == 1:
+        return x
+    t = torch.from_numpy(np.ascontiguousarray(x, np.float64))
+    torch.distributed.all_reduce(t)
+    return t.numpy()
+
+
+def broadcast_parameters(*nets: nn.Module):
+    """Make every worker start from rank 0's networks."""
+    if world()[1] > 1:
+        for net in nets:
+            for p in net.state_dict().values():
+                torch.distributed.broadcast(p, src=0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -597,7 +628,9 @@ def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.rand
     while len(results) < n_episodes:
         _, stats = rollout(envs, agent, dims, rng, explore=False)
         results.extend(stats["success"])
-    return float(np.mean(np.asarray(results[:n_episodes], np.float64)))
+    local = np.asarray(results[:n_episodes], np.float64)
+    total, count = allreduce_sum(np.array([local.sum(), len(local)]))     # over every worker's episodes
+    return float(total / count)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -610,6 +643,8 @@ LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_succes
 TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
 DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
 CHECKPOINT = "checkpoint.pt"
+RANK_SEED_STRIDE = 1_000_003     # worker r draws from seed + r * stride: distinct streams from one seed
+ENV_SEEDS_PER_RUN = 10_000       # env seeds of run seed s start at s * this (train envs, then test envs)
 
 
 class Run:
@@ -617,21 +652,24 @@ class Run:
 
     def __init__(self, cfg: Config):
         self.cfg = cfg = cfg.resolved()
+        self.rank, self.world = world()
         torch.set_num_threads(cfg.torch_threads)
-        torch.manual_seed(cfg.seed)
-        self.rng = np.random.default_rng(cfg.seed)
+        torch.manual_seed(cfg.seed)                 # the same initial networks on every worker
+        self.rng = np.random.default_rng(cfg.seed + RANK_SEED_STRIDE * self.rank)
         self.envs = [make_env(cfg) for _ in range(cfg.num_envs)]
         self.eval_envs = [make_env(cfg) for _ in range(cfg.num_envs)]
+        first_env_seed = cfg.seed * ENV_SEEDS_PER_RUN + self.rank * 2 * cfg.num_envs
         for i, env in enumerate(self.envs + self.eval_envs):
-            env.reset(seed=cfg.seed * 10_000 + i)   # seeds each env's own generator once
+            env.reset(seed=first_env_seed + i)      # seeds each env's own generator once
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
         self.agent = Agent(cfg, self.dims)
+        broadcast_parameters(self.agent.actor, self.agent.critic, self.agent.actor_targ, self.agent.critic_targ)
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None
         if cfg.uses_demos:
             import demos as demos_module
-            self.demos = demos_module.load_for_run(cfg, self.envs[0], self.dims)
+            self.demos = demos_module.load_for_run(cfg, self.envs[0], self.dims).shard(self.rank, self.world)
             self.demo_buf = demo_buffer(self.demos, self.dims)
             self.agent.update_normalizer(self.demo_buf.sample(
                 self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
@@ -647,7 +685,7 @@ class Run:
             ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True,
                                    demos=self.demos, reset_prob=reset_prob)
             self.buffer.store(ep)
-            self.env_steps += len(self.envs) * dims["T"]
+            self.env_steps += len(self.envs) * dims["T"] * self.world      # every worker's steps
             successes.extend(ep_stats["success"])
             from_demo.extend(ep_stats["from_demo"])
             # the normaliser sees the new episodes' transitions, relabelled as training will see them
@@ -680,11 +718,17 @@ class Run:
                 "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in envs]}
 
     def load_state_dict(self, d: dict):
+        """Everything on rank 0 (exact). Other workers take the networks, optimisers and normaliser,
+        but rank 0's buffer and generators are its own: they start with empty buffers and fresh
+        generators (a multi-worker resume is not exact)."""
         if d["dims"] != self.dims:
             raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {self.cfg.env}: {self.dims}")
         self.epoch, self.env_steps, self.optim_steps = d["epoch"], d["env_steps"], d["optim_steps"]
         self.history = d["history"]
         self.agent.load_state_dict(d["agent"])
+        if self.rank > 0:
+            self.rng = np.random.default_rng([self.cfg.seed, self.rank, self.epoch])
+            return
         self.buffer.load_state_dict(d["buffer"])
         self.rng.bit_generator.state = d["rng"]
         torch.set_rng_state(d["torch_rng"])
@@ -757,17 +801,19 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
     """Train for cfg.epochs epochs, logging and checkpointing after each; resume from a checkpoint dict."""
     run = Run(cfg)
     cfg = run.cfg
-    os.makedirs(cfg.run_dir, exist_ok=True)
+    writer = run.rank == 0                          # only rank 0 logs and checkpoints
     if resume is not None:
         run.load_state_dict(resume)
-    else:
+    elif writer:
+        os.makedirs(cfg.run_dir, exist_ok=True)
         with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
-            json.dump(dataclasses.asdict(cfg), f, indent=2)
+            json.dump({**dataclasses.asdict(cfg), "workers": run.world}, f, indent=2)
     while run.epoch < cfg.epochs:
         row = run.train_epoch()
-        print(epoch_summary(row), flush=True)
-        write_logs(run)
-        save_checkpoint(run, os.path.join(cfg.run_dir, CHECKPOINT))
+        if writer:
+            print(epoch_summary(row), flush=True)
+            write_logs(run)
+            save_checkpoint(run, os.path.join(cfg.run_dir, CHECKPOINT))
     return run
 
 
@@ -844,6 +890,8 @@ def play(path: str, given: dict) -> float:
 def cli(main_fn=None, argv=None) -> int:
     """Run a command's main (oe.py's by default) with bad input reported as one line on stderr and
     exit status 2, never a traceback. demos.py and benchmark.py use it too."""
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("gloo")    # started by torchrun: one worker per process
     try:
         return (main_fn or main)(argv)
     except UsageError as e:
