@@ -918,14 +918,18 @@ def main(argv=None) -> int:
             if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
                 raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")
         cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}})
-        print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
+        if world()[0] == 0:
+            print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
         train(cfg, resume=ckpt)
         return 0
     cfg = config_from_args(given)
     if os.path.exists(os.path.join(cfg.run_dir, CHECKPOINT)):
         raise UsageError(f"{cfg.run_dir} already holds a run: continue it with --resume {cfg.run_dir} "
                          f"or choose another --run-dir")
-    print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}", flush=True)
+    rank, workers = world()
+    if rank == 0:
+        print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"
+              + (f", {workers} workers" if workers > 1 else ""), flush=True)
     train(cfg)
     return 0
 
