@@ -113,6 +113,8 @@ class Config:
     bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
     qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
+    bc_only: bool = F(False, "behaviour cloning alone, the paper's BC baseline: the actor regresses on the demo "
+                      "actions; no critic, no reward, no relabelling, no Q-filter, no resets")
     reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice: the paper "
                           "gives none; 3 in 4 episodes still start where the test episodes do)")
     # run
@@ -135,14 +137,16 @@ class Config:
 
     @property
     def strategy(self) -> str:
-        """The HER strategy in effect: 'none' when HER is off."""
-        return self.her_strategy if self.her else "none"
+        """The HER strategy in effect: 'none' when HER is off (and for BC alone, which has no reward)."""
+        return self.her_strategy if self.her and not self.bc_only else "none"
 
     def resolved(self) -> "Config":
         """Fill the None defaults, which differ between HER alone and the paper's method."""
         d = self.uses_demos
         return dataclasses.replace(
             self,
+            qfilter=self.qfilter and not self.bc_only,      # BC alone has no critic to filter with
+            resets=self.resets and not self.bc_only,
             batch_size=self.batch_size or (1024 if d else 256),
             random_eps=self.random_eps if self.random_eps is not None else (0.1 if d else 0.3),
             noise_eps=self.noise_eps if self.noise_eps is not None else (0.1 if d else 0.2),
@@ -150,6 +154,8 @@ class Config:
             lambda2=self.lambda2 if self.lambda2 is not None else 1.0 / self.demo_rows)
 
     def method_name(self) -> str:
+        if self.bc_only:
+            return "bc"
         if not self.uses_demos:
             return "her" if self.her else "ddpg"
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
@@ -367,9 +373,10 @@ def sample_her_transitions(data: dict, n_episodes: int, n: int, strategy: str, k
         relabel = rng.random(n) < k / (k + 1.0)
         t_goal = her_goal_index(t[relabel], T, strategy, rng)
         g[relabel] = data["ag"][ep[relabel], t_goal]
-    ag2 = data["ag"][ep, t + 1]
-    return {"o": data["o"][ep, t], "g": g, "u": data["u"][ep, t], "o2": data["o"][ep, t + 1],
-            "r": np.asarray(reward_fn(ag2, g), np.float32)}
+    batch = {"o": data["o"][ep, t], "g": g, "u": data["u"][ep, t], "o2": data["o"][ep, t + 1]}
+    if reward_fn is not None:                                 # BC alone reads no reward
+        batch["r"] = np.asarray(reward_fn(data["ag"][ep, t + 1], g), np.float32)
+    return batch
 
 
 def goal_reward_fn(env: gym.Env):
@@ -526,6 +533,18 @@ class Agent:
             stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=mask_q.float().mean().item(),
                          q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
         return stats
+
+    def update_bc(self, batch: dict) -> dict:
+        """Behaviour cloning alone, the paper's BC baseline: the actor minimises lambda2 * L_BC over
+        demo rows only (every row kept); no critic, no reward."""
+        x, a = self.inputs(batch["o"], batch["g"]), torch.from_numpy(batch["u"])
+        l_bc = bc_loss(self.actor(x), a, torch.ones(len(a), dtype=torch.bool))
+        loss = self.cfg.lambda2 * l_bc
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        allreduce_grads(self.actor)
+        self.actor_opt.step()
+        return {"actor_loss": loss.item(), "bc_loss": l_bc.item() / len(a)}
 
     @torch.no_grad()
     def update_targets(self):
@@ -684,10 +703,15 @@ class Run:
             reset_prob = cfg.reset_prob if cfg.resets else 0.0
             ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True,
                                    demos=self.demos, reset_prob=reset_prob)
-            self.buffer.store(ep)
             self.env_steps += len(self.envs) * dims["T"] * self.world      # every worker's steps
             successes.extend(ep_stats["success"])
             from_demo.extend(ep_stats["from_demo"])
+            if cfg.bc_only:       # BC alone learns from the demos only: its own episodes are not kept
+                for _ in range(cfg.optim_steps):
+                    stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
+                    self.optim_steps += 1
+                continue
+            self.buffer.store(ep)
             # the normaliser sees the new episodes' transitions, relabelled as training will see them
             self.agent.update_normalizer(sample_her_transitions(
                 ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
@@ -789,12 +813,15 @@ def plot_success(histories: list, labels: list, path: str, title: str):
 
 
 def epoch_summary(row: dict) -> str:
-    s = (f"epoch {row['epoch']:3d}  steps {row['env_steps']:8d}  test {row['test_success']:.3f}  "
-         f"train {row['train_success']:.3f}  Lq {row['critic_loss']:.4f}  Q {row['q_pi']:7.3f}")
-    if not math.isnan(row["bc_loss"]):
-        s += (f"  Lbc {row['bc_loss']:.4f}  qfilter {row['qfilter_accept']:.2f}  "
-              f"demo-resets {row['demo_reset_frac']:.2f}")
-    return s + f"  {row['env_steps_per_s']:.0f} steps/s  {row['wall_s']:.0f}s"
+    parts = [f"epoch {row['epoch']:3d}", f"steps {row['env_steps']:8d}", f"test {row['test_success']:.3f}",
+             f"train {row['train_success']:.3f}"]
+    for key, label, fmt in (("critic_loss", "Lq", ".4f"), ("q_pi", "Q", ".3f"), ("bc_loss", "Lbc", ".4f"),
+                            ("qfilter_accept", "qfilter", ".2f")):
+        if not math.isnan(row[key]):
+            parts.append(f"{label} {row[key]:{fmt}}")
+    if row["demo_reset_frac"] > 0:
+        parts.append(f"demo-resets {row['demo_reset_frac']:.2f}")
+    return "  ".join(parts + [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"])
 
 
 def train(cfg: Config, resume: dict | None = None) -> Run:
@@ -868,6 +895,13 @@ def config_from_args(given: dict) -> Config:
                          f"({cfg.resolved().batch_size})")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
+    if cfg.bc_only:
+        if not cfg.uses_demos:
+            raise UsageError("--bc-only needs demonstrations, but --demos is none")
+        clash = [n for n in ("qfilter", "resets", "her_strategy") if n in given] + (["no-bc"] if not cfg.bc else [])
+        if clash:
+            raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
+                             f"cannot go with it")
     if not cfg.run_dir:
         name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
         cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")

@@ -245,3 +245,43 @@ def test_openai_baselines_demo_files_are_imported_but_refuse_resets(pick_file, p
         demos.load_for_run(cfg, pick_env, dims_of(pick_env))
     cfg_no_resets = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E, resets=False)
     assert len(demos.load_for_run(cfg_no_resets, pick_env, dims_of(pick_env)).u) == E
+
+
+# -- behaviour cloning alone (the paper's BC baseline) -----------------------------------------
+
+class PoisonedReward:
+    """A reward that raises if the agent ever reads it."""
+    def __float__(self):
+        raise AssertionError("the environment reward was read")
+    __array__ = __index__ = __bool__ = __float__
+
+
+class HideReward:
+    def __init__(self, env):
+        self.env = env
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = self.env.step(action)
+        return obs, PoisonedReward(), terminated, truncated, info
+
+
+def test_bc_only_never_reads_the_environment_reward_and_never_updates_a_critic(pick_file):
+    cfg = oe.Config(env="FetchPickAndPlace", demos=pick_file, n_demos=4, bc_only=True, cycles=2, optim_steps=3,
+                    hidden=16, layers=1, test_episodes=2, progress=False, run_dir="unused")
+    run = oe.Run(cfg)
+    assert not run.cfg.qfilter and not run.cfg.resets and run.cfg.strategy == "none"
+    run.envs = [HideReward(e) for e in run.envs]
+    run.eval_envs = [HideReward(e) for e in run.eval_envs]
+    run.reward_fn = None                       # nothing may compute a reward either
+    critics = {name: copy.deepcopy(getattr(run.agent, name).state_dict()) for name in ("critic", "critic_targ")}
+    actor = copy.deepcopy(run.agent.actor.state_dict())
+    row = run.train_epoch()
+    for name, before in critics.items():
+        for k, v in getattr(run.agent, name).state_dict().items():
+            assert torch.equal(v, before[k]), f"{name}.{k} changed"
+    assert run.agent.critic_opt.state_dict()["state"] == {}
+    assert any(not torch.equal(v, actor[k]) for k, v in run.agent.actor.state_dict().items())
+    assert row["bc_loss"] > 0 and np.isnan(row["critic_loss"]) and run.buffer.size == 0

@@ -3,7 +3,7 @@ import inspect
 import os
 import re
 
-import oe
+import oe  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -34,3 +34,22 @@ def test_the_quick_start_is_the_install_and_test_command_that_ci_runs():
     ci = open(os.path.join(ROOT, ".ci", "run")).read()
     assert "pip install -r requirements.txt && python oe.py" in readme
     assert "pip install -r requirements.txt" in ci and "\npytest" in ci
+
+
+def rewrite_line_ranges():
+    """`python tests/test_readme.py`: bring the README's line ranges up to date with oe.py."""
+    path = os.path.join(ROOT, "README.md")
+    text = open(path).read()
+    for name, start, end in equation_map():
+        obj = oe
+        for part in name.split("."):
+            obj = getattr(obj, part)
+        src, first = inspect.getsourcelines(obj)
+        text = text.replace(f"| `{name}` | {start}–{end} |", f"| `{name}` | {first}–{first + len(src) - 1} |")
+    open(path, "w").write(text)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.path.insert(0, ROOT)
+    rewrite_line_ranges()
