@@ -2,10 +2,12 @@
 import inspect
 import os
 import re
-
-import oe  # noqa: E402
+import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import oe  # noqa: E402
 
 
 def equation_map():
@@ -50,6 +52,4 @@ def rewrite_line_ranges():
 
 
 if __name__ == "__main__":
-    import sys
-    sys.path.insert(0, ROOT)
     rewrite_line_ranges()
