@@ -89,7 +89,32 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
         batch = oe.sample_minibatch(c, run.buffer, run.demo_buf, run.reward_fn, run.rng)
         label = f"(e) one optimisation step, batch {batch_size}" + (", with demo rows" if run.demo_buf else "")
         rows.append((label, rate(lambda: run.agent.update(batch), 5, seconds)))
+        floor = plain_ddpg_update(dims["o"] + dims["g"], dims["u"], cfg.hidden, cfg.layers, batch_size)
+        rows.append((f"    plain eager-PyTorch DDPG update, batch {batch_size}", rate(floor, 5, seconds)))
     return rows
+
+
+def plain_ddpg_update(n_in: int, n_act: int, hidden: int, layers: int, batch_size: int):
+    """The floor for one optimisation step: a plain eager-PyTorch DDPG update of the same size (target
+    actor and critic forward, critic step, actor step through the critic), nothing else."""
+    actor, critic = oe.mlp(n_in, n_act, hidden, layers), oe.mlp(n_in + n_act, 1, hidden, layers)
+    actor_t, critic_t = oe.mlp(n_in, n_act, hidden, layers), oe.mlp(n_in + n_act, 1, hidden, layers)
+    opt_a, opt_c = torch.optim.Adam(actor.parameters()), torch.optim.Adam(critic.parameters())
+    x, x2 = torch.randn(batch_size, n_in), torch.randn(batch_size, n_in)
+    a, r = torch.rand(batch_size, n_act) * 2 - 1, -torch.ones(batch_size, 1)
+
+    def update():
+        with torch.no_grad():
+            y = r + 0.98 * critic_t(torch.cat([x2, torch.tanh(actor_t(x2))], 1))
+        loss_c = (critic(torch.cat([x, a], 1)) - y).pow(2).mean()
+        opt_c.zero_grad()
+        loss_c.backward()
+        opt_c.step()
+        loss_a = -critic(torch.cat([x, torch.tanh(actor(x))], 1)).mean()
+        opt_a.zero_grad()
+        loss_a.backward()
+        opt_a.step()
+    return update
 
 
 def table(cfg: oe.Config, rows, floor) -> str:
