@@ -1,0 +1,42 @@
+"""Every exercise's check passes oe.py's own answer and catches a typical wrong one, saying why."""
+import numpy as np
+import pytest
+
+import exercises
+
+
+@pytest.mark.parametrize("name", sorted(exercises.EXERCISES))
+def test_the_reference_answer_passes_its_check(name):
+    assert exercises.check(name, exercises.reference(name))
+
+
+WRONG = {
+    "final_relabel": (lambda ag, g, relabel: np.where(relabel[:, None], ag[-2], g), "LAST achieved goal"),
+    "future_index": (lambda t, T, rng: t + rng.integers(0, T - t + 0 * t), "LATER"),
+    "critic_target": (lambda r, q, gamma: r + gamma * q, "clipped"),
+    "bc_loss": (lambda pi, a, keep: float((((pi - a) ** 2).sum(1) * keep).mean()), "a sum, not a mean"),
+    "q_filter": (lambda qd, qp: qd >= qp, "ties"),
+    "normalizer": (lambda batches, x, eps, clip: (x - np.concatenate(batches).mean(0)) /
+                   np.concatenate(batches).std(0), "clipped"),
+    "demo_reset": (None, "FINAL achieved goal"),
+}
+
+
+def wrong_demo_reset(env, demos, rng):
+    import demos as demos_module
+    d, i = int(rng.integers(len(demos.u))), int(rng.integers(demos.u.shape[1]))
+    return demos_module.set_sim_state(env, demos.state_at(d, i), goal=demos.g[d, 0])   # the original goal
+
+
+@pytest.mark.parametrize("name", sorted(WRONG))
+def test_a_wrong_answer_fails_its_check_with_a_hint(name, capsys):
+    answer, hint = WRONG[name]
+    assert not exercises.check(name, answer or wrong_demo_reset)
+    assert hint in capsys.readouterr().out
+
+
+def test_there_are_at_least_five_exercises_and_each_says_what_to_write(capsys):
+    assert len(exercises.EXERCISES) >= 5
+    for name in exercises.EXERCISES:
+        exercises.show(name)
+        assert "write:" in capsys.readouterr().out
