@@ -798,10 +798,9 @@ def write_logs(run: Run):
 
 
 def plot_success(histories: list, labels: list, path: str, title: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 4))
+    from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     for h, label in zip(histories, labels):
         ax.plot([r["env_steps"] for r in h], [r["test_success"] for r in h], label=label)
     ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
@@ -809,7 +808,6 @@ def plot_success(histories: list, labels: list, path: str, title: str):
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def epoch_summary(row: dict) -> str:

@@ -46,10 +46,9 @@ def load(folder: str) -> dict:
 
 
 def plot(variants: dict, path: str, title: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
+    fig = Figure(figsize=(7, 4.5))
+    ax = fig.subplots()
     for name, runs in variants.items():
         n = min(len(r["env_steps"]) for r in runs.values())
         steps = next(iter(runs.values()))["env_steps"][:n]
@@ -62,7 +61,6 @@ def plot(variants: dict, path: str, title: str):
     ax.legend(loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def summary(variants: dict) -> str:
