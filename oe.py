@@ -5,7 +5,7 @@ DDPG (Lillicrap et al. 2016) and Hindsight Experience Replay (Andrychowicz et al
 
 The file reads in the order of the paper:
   1. Config: every hyperparameter, named by its symbol in the paper.
-  2. Environments: BitFlip and the Gymnasium-Robotics Fetch tasks under short names.
+  2. Environments: BitFlip, the Gymnasium-Robotics Fetch tasks and FetchStack, under short names.
   3. Networks: actor pi(s, g) and critic Q(s, g, a) (DDPG, multi-goal as in UVFA).
   4. Normaliser of observations and goals.
   5. Replay buffer R of whole episodes; HER relabels goals when a minibatch is sampled.
@@ -35,7 +35,7 @@ Deviations from the paper, and why:
   - Demo resets (never implemented in baselines) use reset_prob = 0.25, our choice: see Config.
   - Demonstrations come from scripted demonstrators (demos.py), not from people in VR.
 
-Run:  python oe.py --env BitFlip --n-bits 10        (DDPG + HER on the toy)
+Run:  python oe.py --env BitFlip --n-bits 10 --her-strategy future   (DDPG + HER on the toy)
       python oe.py                                  (the paper's method on FetchPickAndPlace)
       python oe.py --env FetchPickAndPlace --demos none      (HER alone)
 """
@@ -119,7 +119,7 @@ class Config:
                           "gives none; 3 in 4 episodes still start where the test episodes do)")
     # run
     run_dir: str = F("", "where logs and checkpoints go ('' : runs/<env>-<method>-s<seed>)")
-    torch_threads: int = F(1, "torch threads per process (1 measured fastest for these small MLPs on 2 cores)")
+    torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little from more, and runs share the cores)")
     progress: bool = F(True, "show a progress bar")
 
     @property
