@@ -23,6 +23,7 @@ they hold no simulator state, so resets to demo states are refused for them.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -164,6 +165,55 @@ def has_demonstrator(gid: str) -> bool:
     return gid in DEMONSTRATORS
 
 
+@dataclass
+class Imperfections:
+    """Ways to make a demonstrator worse on purpose, the cases the Q-filter is for (Section IV-C).
+
+    noise:        std of Gaussian noise added to every action (then clipped to [-1, 1])
+    slowdown:     the arm moves this many times slower (position actions divided by it)
+    detour:       first fly to a random point this far (m) from the start, then do the task
+    success_rate: the demonstrator gives up (stops moving, opens) at a random step in a fraction
+                  1 - success_rate of the episodes, so that about that fraction succeeds
+    """
+    noise: float = 0.0
+    slowdown: float = 1.0
+    detour: float = 0.0
+    success_rate: float = 1.0
+
+    def any(self) -> bool:
+        return self != Imperfections()
+
+
+class ImperfectDemonstrator:
+    """A scripted policy with Imperfections; one instance per episode (it keeps the detour's progress)."""
+
+    def __init__(self, policy, imperfect: Imperfections, rng: np.random.Generator, horizon: int):
+        self.policy, self.imp, self.rng = policy, imperfect, rng
+        self.give_up_at = int(rng.integers(horizon // 2)) if rng.random() >= imperfect.success_rate else None
+        self.waypoint = None
+        if imperfect.detour > 0:
+            direction = rng.normal(size=3) * [1.0, 1.0, 0.3]
+            self.waypoint = direction / np.linalg.norm(direction) * imperfect.detour
+        self.t = 0
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        grip = obs["observation"][0:3]
+        if self.waypoint is not None and self.t == 0:
+            self.waypoint = self.waypoint + grip                 # relative to where the gripper starts
+        self.t += 1
+        if self.give_up_at is not None and self.t > self.give_up_at:
+            return np.array([0.0, 0.0, 0.0, OPEN], np.float32)
+        if self.waypoint is not None and np.linalg.norm(self.waypoint - grip) > ALIGN_XY:
+            action = _move(self.waypoint - grip, OPEN)
+        else:
+            self.waypoint = None                                 # reached once: on with the task
+            action = self.policy(obs)
+        action[:3] /= self.imp.slowdown
+        if self.imp.noise > 0:
+            action = np.clip(action + self.rng.normal(0.0, self.imp.noise, action.shape), -1.0, 1.0)
+        return action.astype(np.float32)
+
+
 # ----------------------------------------------------------------------------------------------
 # Simulator state: read at every demo step, written by resets to demo states (Section IV-D)
 # ----------------------------------------------------------------------------------------------
@@ -190,17 +240,19 @@ def set_sim_state(env, state: dict, goal: np.ndarray) -> dict:
 # ----------------------------------------------------------------------------------------------
 
 
-def record(gid: str, episodes: int, seed: int, keep_failures: bool = False) -> tuple[dict, dict]:
+def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
+           imperfect: Imperfections = Imperfections()) -> tuple[dict, dict]:
     """Run the demonstrator until `episodes` successful episodes (all attempts if keep_failures)."""
     if gid not in DEMONSTRATORS:
         raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
-    policy = DEMONSTRATORS[gid]
     env = oe.make_env(oe.Config(env=gid, demos="none"))
     T = env.spec.max_episode_steps
+    rng = np.random.default_rng(seed)                # the imperfections' own randomness
     rows = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
     attempts, successes = 0, 0
     while len(rows["success"]) < episodes:
         obs, _ = env.reset(seed=seed + attempts)
+        policy = ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, T) if imperfect.any() else DEMONSTRATORS[gid]
         ep = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
         for t in range(T + 1):
             ep["obs"].append(obs["observation"])
@@ -221,7 +273,8 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False) -> t
                 rows[k].append(success if k == "success" else np.array(ep[k]))
     arrays = {k: np.array(v, dtype=np.float64 if k in STATE_KEYS else (bool if k == "success" else np.float32))
               for k, v in rows.items()}
-    meta = {"env_id": gid, "horizon": T, "demonstrator": policy.__name__, "seed": seed, "attempts": attempts,
+    meta = {"env_id": gid, "horizon": T, "demonstrator": DEMONSTRATORS[gid].__name__, "seed": seed,
+            "attempts": attempts, "kept_failures": keep_failures, "imperfections": dataclasses.asdict(imperfect),
             "demonstrator_success_rate": successes / attempts, "versions": _versions()}
     return arrays, meta
 
@@ -359,7 +412,15 @@ def load_for_run(cfg: oe.Config, env, dims: dict) -> Demos:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="Write scripted demonstrations to a file.")
     p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace, FetchPush or FetchStack1 ... 6")
-    p.add_argument("--episodes", type=int, default=100, help="successful episodes to keep")
+    p.add_argument("--episodes", type=int, default=100, help="episodes to keep (successful ones unless "
+                   "--keep-failures or --success-rate < 1)")
+    imp = Imperfections()
+    p.add_argument("--noise", type=float, default=imp.noise, help="std of Gaussian noise on every action")
+    p.add_argument("--slowdown", type=float, default=imp.slowdown, help="move this many times slower (>= 1)")
+    p.add_argument("--detour", type=float, default=imp.detour, help="first fly to a random point this far (m)")
+    p.add_argument("--success-rate", type=float, default=imp.success_rate,
+                   help="give up in a fraction 1 - this of the episodes; failures are kept")
+    p.add_argument("--keep-failures", action="store_true", help="keep failed episodes too")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the first episode's reset")
     p.add_argument("--out", required=True, help="the .npz file to write (never overwritten)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
@@ -368,8 +429,12 @@ def main(argv=None) -> int:
         raise oe.UsageError("--episodes must be at least 1")
     if os.path.exists(args.out) and not args.force:
         raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
+    if args.noise < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
+        raise oe.UsageError("--noise and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
     gid = oe.env_id(args.env)
-    arrays, meta = record(gid, args.episodes, args.seed)
+    imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
+    arrays, meta = record(gid, args.episodes, args.seed, keep_failures=args.keep_failures or args.success_rate < 1,
+                          imperfect=imperfect)
     save(args.out, arrays, meta)
     print(f"{gid}: demonstrator success {meta['demonstrator_success_rate']:.3f} "
           f"({args.episodes} of {meta['attempts']} episodes kept) -> {args.out}")

@@ -285,3 +285,26 @@ def test_bc_only_never_reads_the_environment_reward_and_never_updates_a_critic(p
     assert run.agent.critic_opt.state_dict()["state"] == {}
     assert any(not torch.equal(v, actor[k]) for k, v in run.agent.actor.state_dict().items())
     assert row["bc_loss"] > 0 and np.isnan(row["critic_loss"]) and run.buffer.size == 0
+
+
+# -- imperfect demonstrators -------------------------------------------------------------------
+
+def test_an_imperfect_demonstrators_success_rate_matches_what_was_asked():
+    n, asked = 100, 0.5
+    arrays, meta = demos.record(PICK, n, seed=99, keep_failures=True,
+                                imperfect=demos.Imperfections(success_rate=asked))
+    measured = arrays["success"].mean()
+    assert len(arrays["success"]) == n and meta["demonstrator_success_rate"] == measured
+    assert abs(measured - asked) <= 3 * np.sqrt(asked * (1 - asked) / n)        # within sampling error
+    assert meta["imperfections"]["success_rate"] == asked and meta["kept_failures"]
+
+
+def test_noisy_slow_and_roundabout_demonstrations_differ_from_the_clean_ones():
+    clean, _ = demos.record(PICK, 3, seed=5)
+    for imperfect in (demos.Imperfections(noise=0.3), demos.Imperfections(slowdown=2.0),
+                      demos.Imperfections(detour=0.1)):
+        worse, meta = demos.record(PICK, 3, seed=5, keep_failures=True, imperfect=imperfect)
+        assert not np.allclose(worse["actions"], clean["actions"])
+        assert meta["imperfections"] == {**vars(demos.Imperfections()), **{k: v for k, v in vars(imperfect).items()}}
+    slow, _ = demos.record(PICK, 3, seed=5, keep_failures=True, imperfect=demos.Imperfections(slowdown=2.0))
+    assert np.abs(slow["actions"][..., :3]).max() <= 0.5 + 1e-6
