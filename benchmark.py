@@ -40,15 +40,34 @@ def rate(fn, n: int, min_seconds: float) -> float:
 
 
 def physics_floor(env, seconds: float) -> float | None:
+    """mj_step x substeps per second on the very states the env passes through with random actions:
+    each step is replayed from the state before it (with the controls the env set) and timed alone."""
     u = env.unwrapped
     if not hasattr(u, "model"):
         return None
+    m, d, substeps = u.model, u.data, u.n_substeps
+    which = mujoco.mjtState.mjSTATE_PHYSICS | mujoco.mjtState.mjSTATE_WARMSTART
+    before, after = (np.empty(mujoco.mj_stateSize(m, which)) for _ in range(2))
+    rng = np.random.default_rng(0)
     env.reset(seed=0)
-    substeps = u.n_substeps
-    return rate(lambda: mujoco.mj_step(u.model, u.data, nstep=substeps), 50, seconds)
+    steps, timed = 0, 0.0
+    while timed < seconds:
+        mujoco.mj_getState(m, d, before, which)
+        env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        mujoco.mj_getState(m, d, after, which)
+        mujoco.mj_setState(m, d, before, which)
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=substeps)
+        timed += time.perf_counter() - t0
+        mujoco.mj_setState(m, d, after, which)
+        steps += 1
+        if steps % env.spec.max_episode_steps == 0:
+            env.reset()
+    return steps / timed
 
 
 def gym_env_rate(env, seconds: float) -> float:
+    """Env steps per second through Gymnasium (wrappers included), random actions, as physics_floor."""
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (1000,) + env.action_space.shape).astype(np.float32)
@@ -117,6 +136,17 @@ def plain_ddpg_update(n_in: int, n_act: int, hidden: int, layers: int, batch_siz
     return update
 
 
+def env_rates(names, seconds: float) -> str:
+    """Step rate of each env through Gymnasium beside its physics alone (mj_step x substeps), best of 3."""
+    lines = ["| env | physics (mj_step x substeps) /s | env step /s | env / physics |", "|---|---:|---:|---:|"]
+    for name in names:
+        env = oe.make_env(oe.Config(env=name, demos="none"))
+        phys = max(physics_floor(env, seconds) for _ in range(3))
+        step = max(gym_env_rate(env, seconds) for _ in range(3))
+        lines.append(f"| {oe.env_id(name)} | {phys:,.0f} | {step:,.0f} | {step / phys:.2f} |")
+    return "\n".join(lines)
+
+
 def table(cfg: oe.Config, rows, floor) -> str:
     lines = [f"{oe.env_id(cfg.env)}, method {cfg.method_name()}, {cfg.num_envs} envs, torch threads "
              f"{cfg.torch_threads}; {platform.processor() or platform.machine()}, {platform.node()}, "
@@ -135,7 +165,17 @@ def main(argv=None) -> int:
     p.description = __doc__.split("\n")[0]
     p.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
     p.add_argument("--out", help="also write the table to this file")
+    p.add_argument("--env-rates", action="store_true", help="only the step rates of FetchPickAndPlace and "
+                   "FetchStack with 1, 2, 3 and 6 blocks beside their physics")
     args = p.parse_args(argv)
+    if args.env_rates:
+        text = env_rates(["FetchPickAndPlace", "FetchStack1", "FetchStack2", "FetchStack3", "FetchStack6"],
+                         args.seconds)
+        print(text)
+        if args.out:
+            with open(args.out, "w") as f:
+                f.write(text + "\n")
+        return 0
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(oe.Config) if hasattr(args, f.name)}
     given.setdefault("run_dir", "/tmp/oe-benchmark")
     cfg = oe.config_from_args(given)

@@ -15,8 +15,8 @@ block height above the last. Gymnasium-Robotics has no stacking task, so this fi
 - Rewards: `sparse` (0 when every block is within distance_threshold of its target, else -1) or
   `step` (minus the number of blocks not at their target). Horizon 50 N.
 - Observations are computed from addresses cached at construction, not from name look-ups, and
-  after an mj_forward, so that they describe the current state (and a reset to a recorded state
-  reproduces the recorded observation).
+  from the positions and velocities of the state reached (recomputed after mj_step), so that a reset
+  to a recorded state reproduces the recorded observation.
 
 Registered as FetchStack1-v0 ... FetchStack6-v0; `oe.py --env FetchStack` means 2 blocks.
 """
@@ -220,7 +220,11 @@ class FetchStackEnv(gym.Env):
         d.mocap_pos[0] = d.xpos[self._gripper_body] + action[:3] * 0.05
         d.mocap_quat[0] = d.xquat[self._gripper_body] + GRIPPER_DOWN
         mujoco.mj_step(m, d, nstep=N_SUBSTEPS)
-        mujoco.mj_forward(m, d)
+        # positions and velocities of the state reached (mj_step leaves them one substep behind); the
+        # rest of mj_forward (collisions, constraint forces) is not needed: the next mj_step redoes it
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
         obs = self._get_obs()
         at = self.blocks_at_target(obs["achieved_goal"], self.goal)      # once: reward and info share it
         n_at = int(at.sum())
