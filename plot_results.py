@@ -1,6 +1,7 @@
 """Median learning curves over seeds, and a summary table, for a results folder.
 
     python plot_results.py results/pick_and_place
+    python plot_results.py results/her --only bitflip10 --name bitflip10
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -75,18 +76,25 @@ def summary(variants: dict) -> str:
     return "\n".join(lines)
 
 
-def main(folder: str) -> int:
-    variants = load(folder)
+def main(argv=None) -> int:
+    import argparse
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("folder", nargs="?", default="results/pick_and_place")
+    p.add_argument("--only", default="", help="only the variants whose name starts with this")
+    p.add_argument("--name", default="", help="write <name>.png and <name>.md instead of success.png and summary.md")
+    args = p.parse_args(argv)
+    variants = {k: v for k, v in load(args.folder).items() if k.startswith(args.only)}
     if not variants:
-        print(f"error: no <variant>/seed<k>.csv files under {folder}", file=sys.stderr)
+        print(f"error: no <variant>/seed<k>.csv files under {args.folder}", file=sys.stderr)
         return 2
-    plot(variants, os.path.join(folder, "success.png"), os.path.basename(os.path.normpath(folder)))
+    png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
+    plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)))
     text = summary(variants)
-    with open(os.path.join(folder, "summary.md"), "w") as f:
+    with open(os.path.join(args.folder, md), "w") as f:
         f.write(text + "\n")
     print(text)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1] if len(sys.argv) > 1 else "results/pick_and_place"))
+    sys.exit(main())
