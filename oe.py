@@ -891,6 +891,8 @@ def config_from_args(given: dict) -> Config:
     elif cfg.demo_rows >= cfg.resolved().batch_size:
         raise UsageError(f"--demo-rows ({cfg.demo_rows}) must be smaller than the batch size "
                          f"({cfg.resolved().batch_size})")
+    if "reset_prob" in given and not cfg.resets:
+        raise UsageError("--reset-prob sets how often --resets happen, which --no-resets turns off")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
     if cfg.bc_only:

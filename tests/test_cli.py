@@ -124,6 +124,9 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--env", "FetchPickAndPlace", "--demos", "none", "--no-qfilter"], ["--qfilter", "demonstrations"]),
     (["--env", "FetchPickAndPlace", "--no-bc", "--qfilter"], ["--qfilter", "--no-bc"]),
     (["--reset-prob", "1.5"], ["--reset-prob"]),
+    (["--no-resets", "--reset-prob", "0.5"], ["--reset-prob", "--no-resets"]),
+    (["--bc-only", "--qfilter"], ["--bc-only", "--qfilter"]),
+    (["--env", "FetchReach", "--reward", "step"], ["--reward", "FetchStack"]),
     (["--her-strategy", "past"], ["--her-strategy"]),
     (["--demos", "/nonexistent.npz", "--epochs", "1"], ["no demo file"]),
 ])
