@@ -14,7 +14,6 @@ Any flag of oe.py's Config is accepted (e.g. --num-envs, --hidden, --torch-threa
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import platform
 import resource
@@ -107,7 +106,7 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
         c = dataclasses.replace(cfg, batch_size=batch_size)
         batch = oe.sample_minibatch(c, run.buffer, run.demo_buf, run.reward_fn, run.rng)
         label = f"(e) one optimisation step, batch {batch_size}" + (", with demo rows" if run.demo_buf else "")
-        rows.append((label, rate(lambda: run.agent.update(batch), 5, seconds)))
+        rows.append((label, rate(lambda b=batch: run.agent.update(b), 5, seconds)))
         floor = plain_ddpg_update(dims["o"] + dims["g"], dims["u"], cfg.hidden, cfg.layers, batch_size)
         rows.append((f"    plain eager-PyTorch DDPG update, batch {batch_size}", rate(floor, 5, seconds)))
     return rows

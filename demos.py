@@ -241,8 +241,9 @@ def set_sim_state(env, state: dict, goal: np.ndarray) -> dict:
 
 
 def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
-           imperfect: Imperfections = Imperfections()) -> tuple[dict, dict]:
+           imperfect: Imperfections | None = None) -> tuple[dict, dict]:
     """Run the demonstrator until `episodes` successful episodes (all attempts if keep_failures)."""
+    imperfect = imperfect or Imperfections()
     if gid not in DEMONSTRATORS:
         raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
     env = oe.make_env(oe.Config(env=gid, demos="none"))

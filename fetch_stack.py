@@ -158,7 +158,7 @@ class FetchStackEnv(gym.Env):
     # -- simulation -------------------------------------------------------------------------------
 
     def _get_obs(self) -> dict:
-        m, d, dt = self.model, self.data, self.dt
+        d, dt = self.data, self.dt
         grip_pos = d.site_xpos[self._grip_site].copy()
         grip_velp = self._site_velocity(self._grip_site)[3:] * dt
         block_pos = d.site_xpos[self._block_sites]                               # (N, 3)

@@ -17,7 +17,7 @@ def test_passes_gymnasium_check_env():
 def test_horizon_is_n_and_success_is_reported():
     env = make(6)
     env.reset(seed=0)
-    for t in range(6):
+    for _ in range(6):
         _, _, terminated, truncated, info = env.step(env.action_space.sample())
         assert "is_success" in info
         assert not terminated
