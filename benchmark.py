@@ -38,31 +38,35 @@ def rate(fn, n: int, min_seconds: float) -> float:
     return calls / (time.perf_counter() - t0)
 
 
-def physics_floor(env, seconds: float) -> float | None:
-    """mj_step x substeps per second on the very states the env passes through with random actions:
-    each step is replayed from the state before it (with the controls the env set) and timed alone."""
+def physics_and_env_rates(env, seconds: float) -> tuple[float | None, float]:
+    """(mj_step x substeps per second, env steps per second through Gymnasium), on the very same states:
+    each env step with a random action is timed, then replayed from the state before it (with the
+    controls the env set) as raw physics alone and timed again."""
     u = env.unwrapped
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
     if not hasattr(u, "model"):
-        return None
+        return None, gym_env_rate(env, seconds)
     m, d, substeps = u.model, u.data, u.n_substeps
     which = mujoco.mjtState.mjSTATE_PHYSICS | mujoco.mjtState.mjSTATE_WARMSTART
     before, after = (np.empty(mujoco.mj_stateSize(m, which)) for _ in range(2))
-    rng = np.random.default_rng(0)
-    env.reset(seed=0)
-    steps, timed = 0, 0.0
-    while timed < seconds:
+    steps, physics_s, env_s = 0, 0.0, 0.0
+    while env_s < seconds:
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
         mujoco.mj_getState(m, d, before, which)
-        env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        t0 = time.perf_counter()
+        env.step(action)
+        env_s += time.perf_counter() - t0
         mujoco.mj_getState(m, d, after, which)
         mujoco.mj_setState(m, d, before, which)
         t0 = time.perf_counter()
         mujoco.mj_step(m, d, nstep=substeps)
-        timed += time.perf_counter() - t0
+        physics_s += time.perf_counter() - t0
         mujoco.mj_setState(m, d, after, which)
         steps += 1
         if steps % env.spec.max_episode_steps == 0:
             env.reset()
-    return steps / timed
+    return steps / physics_s, steps / env_s
 
 
 def gym_env_rate(env, seconds: float) -> float:
@@ -85,8 +89,8 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
     cfg, dims = run.cfg, run.dims
     env = oe.make_env(cfg)
     steps_per_rollout = len(run.envs) * dims["T"]
-    rows = [("(a) physics floor (mj_step x substeps)", physics_floor(env, seconds)),
-            ("(b) env step through Gymnasium", gym_env_rate(env, seconds))]
+    physics, env_rate = physics_and_env_rates(env, seconds)
+    rows = [("(a) physics floor (mj_step x substeps)", physics), ("(b) env step through Gymnasium", env_rate)]
 
     def one_rollout():
         ep, _ = oe.rollout(run.envs, run.agent, dims, run.rng, explore=True, demos=run.demos,
@@ -136,12 +140,12 @@ def plain_ddpg_update(n_in: int, n_act: int, hidden: int, layers: int, batch_siz
 
 
 def env_rates(names, seconds: float) -> str:
-    """Step rate of each env through Gymnasium beside its physics alone (mj_step x substeps), best of 3."""
+    """Step rate of each env through Gymnasium beside its physics alone (mj_step x substeps) on the same
+    states; the best ratio of 3 measurements."""
     lines = ["| env | physics (mj_step x substeps) /s | env step /s | env / physics |", "|---|---:|---:|---:|"]
     for name in names:
         env = oe.make_env(oe.Config(env=name, demos="none"))
-        phys = max(physics_floor(env, seconds) for _ in range(3))
-        step = max(gym_env_rate(env, seconds) for _ in range(3))
+        phys, step = max((physics_and_env_rates(env, seconds) for _ in range(3)), key=lambda r: r[1] / r[0])
         lines.append(f"| {oe.env_id(name)} | {phys:,.0f} | {step:,.0f} | {step / phys:.2f} |")
     return "\n".join(lines)
 
