@@ -793,21 +793,10 @@ def write_logs(run: Run):
         w.writeheader()
         w.writerows(run.history)
     os.replace(os.path.join(d, "progress.csv.tmp"), os.path.join(d, "progress.csv"))
-    plot_success([run.history], [run.cfg.method_name()], os.path.join(d, "success.png"),
-                 f"{run.cfg.env} seed {run.cfg.seed}")
-
-
-def plot_success(histories: list, labels: list, path: str, title: str):
-    from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
-    fig = Figure(figsize=(6, 4))
-    ax = fig.subplots()
-    for h, label in zip(histories, labels):
-        ax.plot([r["env_steps"] for r in h], [r["test_success"] for r in h], label=label)
-    ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    import plot_results
+    curve = {k: np.array([row[k] for row in run.history]) for k in ("env_steps", "test_success")}
+    plot_results.plot({run.cfg.method_name(): {run.cfg.seed: curve}}, os.path.join(d, "success.png"),
+                      f"{run.cfg.env} seed {run.cfg.seed}")
 
 
 def epoch_summary(row: dict) -> str:
