@@ -10,14 +10,8 @@ commit=${OE_COMMIT:-$(git rev-parse --short HEAD)}
 snap=/tmp/oe-snapshot-$commit
 [ -d "$snap" ] || { mkdir -p "$snap"; git archive "$commit" | tar -x -C "$snap"; }
 variant=$1; shift
-case $variant in
-  oe) flags="" ;;
-  her) flags="--demos none" ;;
-  no-bc) flags="--no-bc --no-qfilter" ;;
-  no-qfilter) flags="--no-qfilter" ;;
-  no-resets) flags="--no-resets" ;;
-  *) echo "unknown variant $variant" >&2; exit 2 ;;
-esac
+. "$(dirname "$0")/../variants.sh"
+variant_flags "$variant"
 for seed in "$@"; do
   dir=$repo/runs/pick_and_place/$variant-s$seed
   if [ -f "$dir/checkpoint.pt" ]; then resume="--resume $dir"; else resume=""; fi

@@ -6,14 +6,8 @@
 # Usage: results/stack2/run.sh VARIANT SEED...     (VARIANT: oe her no-bc no-qfilter no-resets)
 set -eu
 variant=$1; shift
-case $variant in
-  oe) flags="" ;;
-  her) flags="--demos none" ;;
-  no-bc) flags="--no-bc --no-qfilter" ;;
-  no-qfilter) flags="--no-qfilter" ;;
-  no-resets) flags="--no-resets" ;;
-  *) echo "unknown variant $variant" >&2; exit 2 ;;
-esac
+. "$(dirname "$0")/../variants.sh"
+variant_flags "$variant"
 for seed in "$@"; do
   results/run.sh stack2 "$variant" "$seed" --env FetchStack2 $flags --epochs 50 --cycles 50 --test-episodes 50
 done
