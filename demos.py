@@ -4,6 +4,7 @@ The paper's demonstrations came from people in virtual reality; here they come f
 policies that read only the observation (never the simulator), as a person reads the scene.
 
     python demos.py --env FetchPickAndPlace --episodes 100 --out demos/pick.npz
+    python demos.py --env FetchPickAndPlace --describe demos/pick.npz    # success, steps to success
 
 File format (numpy .npz, every entry a plain array, loadable with allow_pickle=False):
     obs            (E, T+1, |o|)  float32   observation["observation"] at t = 0..T
@@ -389,6 +390,13 @@ def _load_baselines(path: str) -> dict:
         raise oe.UsageError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})") from None
 
 
+def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:
+    """(E,) the step after which each demonstration first met its goal (nan if never): what
+    `oe.py --play` measures of a policy, so that policy and demonstrator compare (Section VI)."""
+    met = reward_fn(demos.ag[:, 1:], demos.g) == 0                       # (E, T): goal met after step t
+    return np.where(met.any(axis=1), met.argmax(axis=1) + 1.0, np.nan)
+
+
 def cache_path(gid: str, episodes: int) -> str:
     return os.path.join(CACHE_DIR, f"{gid}-{episodes}-seed{DEMO_SEED}.npz")
 
@@ -423,9 +431,20 @@ def main(argv=None) -> int:
                    help="give up in a fraction 1 - this of the episodes; failures are kept")
     p.add_argument("--keep-failures", action="store_true", help="keep failed episodes too")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the first episode's reset")
-    p.add_argument("--out", required=True, help="the .npz file to write (never overwritten)")
+    p.add_argument("--out", help="the .npz file to write (never overwritten)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.add_argument("--describe", metavar="FILE", help="instead, print a demo file's success rate and median "
+                   "steps to success (for --env)")
     args = p.parse_args(argv)
+    if args.describe:
+        env = oe.make_env(oe.Config(env=args.env, demos="none"))
+        d = load(args.describe, oe.env_id(args.env), oe.env_dims(env))
+        summary = oe.summarise_episodes(d.success, first_success_steps(d, oe.goal_reward_fn(env)))
+        print(f"{args.describe}: success {summary['success']:.3f} over {summary['episodes']} episodes, "
+              f"median steps to success {summary['median_steps_to_success']:.1f}")
+        return 0
+    if not args.out:
+        raise oe.UsageError("--out FILE is required (or --describe FILE)")
     if args.episodes < 1:
         raise oe.UsageError("--episodes must be at least 1")
     if os.path.exists(args.out) and not args.force:

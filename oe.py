@@ -631,6 +631,7 @@ def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, expl
             obs, from_demo[i] = reset_to_demo_state(env, demos, rng), True
         ep["o"][i, 0], ep["ag"][i, 0], g[i] = obs["observation"], obs["achieved_goal"], obs["desired_goal"]
     success = np.zeros(K, np.float32)
+    first_success = np.full(K, np.nan)      # the step at which each episode first met its goal
     for t in range(T):
         u = agent.act(ep["o"][:, t], g, explore, rng)
         ep["g"][:, t], ep["u"][:, t] = g, u
@@ -638,17 +639,26 @@ def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, expl
             obs, _, _, _, info = env.step(u[i])
             ep["o"][i, t + 1], ep["ag"][i, t + 1] = obs["observation"], obs["achieved_goal"]
             success[i] = info["is_success"]
-    return ep, {"success": success, "from_demo": from_demo}
+            if success[i] and np.isnan(first_success[i]):
+                first_success[i] = t + 1
+    return ep, {"success": success, "from_demo": from_demo, "first_success": first_success}
+
+
+def test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
+    """n test episodes of the deterministic policy (no noise, no resets): per episode, success at the
+    last step and the step at which the goal was first met (nan if never)."""
+    success, first = [], []
+    while len(success) < n_episodes:
+        _, stats = rollout(envs, agent, dims, rng, explore=False)
+        success.extend(stats["success"])
+        first.extend(stats["first_success"])
+    return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes])}
 
 
 def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> float:
-    """Test success rate: the deterministic policy (no noise, no resets), success at the last step."""
-    results = []
-    while len(results) < n_episodes:
-        _, stats = rollout(envs, agent, dims, rng, explore=False)
-        results.extend(stats["success"])
-    local = np.asarray(results[:n_episodes], np.float64)
-    total, count = allreduce_sum(np.array([local.sum(), len(local)]))     # over every worker's episodes
+    """Test success rate, averaged over every worker's episodes."""
+    local = test_episodes(envs, agent, dims, n_episodes, rng)["success"]
+    total, count = allreduce_sum(np.array([local.sum(), len(local)]))
     return float(total / count)
 
 
@@ -897,7 +907,9 @@ def config_from_args(given: dict) -> Config:
     return cfg
 
 
-def play(path: str, given: dict) -> float:
+def play(path: str, given: dict) -> dict:
+    """Test a saved policy: its success rate and the median step at which successful episodes first
+    met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
     ckpt = load_checkpoint(path)
     cfg = Config(**ckpt["config"])
     if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
@@ -907,7 +919,15 @@ def play(path: str, given: dict) -> float:
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
     run.agent.load_state_dict(ckpt["agent"])
-    return evaluate(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
+    episodes = test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
+    return summarise_episodes(episodes["success"], episodes["first_success"])
+
+
+def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
+    """Success rate over all episodes; median first-success step over the successful ones."""
+    steps = first_success[np.asarray(success, bool)]
+    return {"episodes": len(success), "success": float(np.mean(success)),
+            "median_steps_to_success": float(np.median(steps)) if len(steps) else math.nan}
 
 
 def cli(main_fn=None, argv=None) -> int:
@@ -929,8 +949,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
     if args.play:
-        success = play(args.play, given)
-        print(f"test success {success:.3f}")
+        result = play(args.play, given)
+        print(f"test success {result['success']:.3f} over {result['episodes']} episodes, "
+              f"median steps to success {result['median_steps_to_success']:.1f}")
         return 0
     if args.resume:
         ckpt = load_checkpoint(args.resume)

@@ -78,6 +78,7 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
     assert set(ckpt["agent"]) >= {"actor_opt", "critic_opt", "o_norm", "g_norm"}
     r = run_cli("--play", str(d / "checkpoint.pt"))
     assert r.returncode == 0 and r.stdout.startswith("test success"), r.stderr
+    assert "median steps to success" in r.stdout
 
 
 def one_line_error(r, *words):

@@ -188,6 +188,31 @@ def test_demo_files_keep_only_successes_and_record_how_they_were_made(pick_file)
     assert meta["env_id"] == PICK and meta["horizon"] == 50 and "mujoco" in meta["versions"]
 
 
+def test_a_demos_steps_to_success_are_where_the_env_first_reports_success(pick_file, pick_env):
+    d = demos.load(pick_file, PICK, dims_of(pick_env))
+    first = demos.first_success_steps(d, oe.goal_reward_fn(pick_env))
+    for e in range(len(d.u)):
+        pick_env.reset()
+        demos.set_sim_state(pick_env, d.state_at(e, 0), goal=d.g[e, 0])
+        reported = [pick_env.step(u)[4]["is_success"] for u in d.u[e]]
+        assert first[e] == np.argmax(reported) + 1
+
+
+def test_describe_prints_a_demo_files_success_and_steps_to_success(pick_file, capsys):
+    assert demos.main(["--env", "FetchPickAndPlace", "--describe", pick_file]) == 0
+    assert "success 1.000 over 4 episodes, median steps to success" in capsys.readouterr().out
+
+
+def test_a_policys_steps_to_success_come_from_the_envs_own_success_flag(pick_env):
+    cfg = oe.Config(env="FetchPickAndPlace", demos="none", hidden=8, layers=1).resolved()
+    dims = dims_of(pick_env)
+    episodes = oe.test_episodes([pick_env], oe.Agent(cfg, dims), dims, 3, np.random.default_rng(0))
+    met = ~np.isnan(episodes["first_success"])
+    assert (episodes["success"][~met] == 0).all()      # never met: cannot have succeeded at the end
+    summary = oe.summarise_episodes(np.array([1.0, 0.0, 1.0]), np.array([12.0, np.nan, 20.0]))
+    assert summary == {"episodes": 3, "success": 2 / 3, "median_steps_to_success": 16.0}
+
+
 # -- bad demo files: one line naming the problem --------------------------------------------------
 
 def rewrite(src, dst, **changes):
