@@ -6,18 +6,28 @@
 
 Rows, each as steps/s and as a ratio to the physics floor:
   (a) physics floor: raw mujoco.mj_step x the env's substeps (what one env step must cost at least)
-  (b) the env through Gymnasium (gym.make, wrappers included), random actions
-  (c) oe.py's rollout loop without optimisation (batched actor, exploration noise, recording)
+  (b) the env through Gymnasium (gym.make, wrappers included), random actions, on the same states;
+      then whole episodes of it (resets included), the work that (c) drives
+  (c) oe.py's rollout loop without optimisation (batched actor, exploration noise, recording), the
+      overhead it adds to (b)'s episodes; and with resets to demo states when demos are on
   (d) full training at the configured ratio of optimisation steps to env steps
-  (e) one optimisation step of oe.py at batch 256 and at batch 1024 (with demo rows when demos are on)
+  (e) one optimisation step of oe.py at batch 256 and at batch 1024 (with demo rows when demos are
+      on), beside a plain eager-PyTorch DDPG update of the same size, the floor
+  (f) with demos: a step (sampling included) with the demo mechanisms (mixed batch, Q-filter, BC)
+      against the same step without them, and the cost they add
 Any flag of oe.py's Config is accepted (e.g. --num-envs, --hidden, --torch-threads).
+
+    python benchmark.py --env FetchPickAndPlace --workers 2   # env steps/s of 2 torchrun workers vs 1
 """
 from __future__ import annotations
 
 import dataclasses
 import platform
+import os
 import resource
+import subprocess
 import sys
+import tempfile
 import time
 
 import mujoco
@@ -25,6 +35,7 @@ import numpy as np
 import torch
 
 import oe
+import plot_results
 
 
 def rate(fn, n: int, min_seconds: float) -> float:
@@ -92,14 +103,30 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
     physics, env_rate = physics_and_env_rates(env, seconds)
     rows = [("(a) physics floor (mj_step x substeps)", physics), ("(b) env step through Gymnasium", env_rate)]
 
-    def one_rollout():
-        ep, _ = oe.rollout(run.envs, run.agent, dims, run.rng, explore=True, demos=run.demos,
-                           reset_prob=cfg.reset_prob if (cfg.resets and run.demos is not None) else 0.0)
+    actions = run.rng.uniform(-1, 1, (dims["T"], dims["u"])).astype(np.float32)
+
+    def episodes():
+        for e in run.envs:
+            e.reset()
+        for t in range(dims["T"]):
+            for e in run.envs:
+                e.step(actions[t])
+    episode_rate = rate(episodes, 1, seconds) * steps_per_rollout
+    rows.append(("(b) env episodes through Gymnasium (resets included)", episode_rate))
+
+    def one_rollout(reset_prob=0.0):
+        ep, _ = oe.rollout(run.envs, run.agent, dims, run.rng, explore=True, demos=run.demos, reset_prob=reset_prob)
         run.buffer.store(ep)
-    rows.append(("(c) oe.py rollout loop, no optimisation", rate(one_rollout, 1, seconds) * steps_per_rollout))
+    rollout_rate = rate(one_rollout, 1, seconds) * steps_per_rollout
+    rows.append((f"(c) oe.py rollout loop, no optimisation: adds {episode_rate / rollout_rate - 1:.0%} to (b)'s "
+                 f"episodes", rollout_rate))
+    demo_resets = cfg.reset_prob if (cfg.resets and run.demos is not None) else 0.0
+    if demo_resets:
+        rows.append((f"(c) the same with resets to demo states (p = {demo_resets})",
+                     rate(lambda: one_rollout(demo_resets), 1, seconds) * steps_per_rollout))
 
     def train_cycle():
-        one_rollout()
+        one_rollout(demo_resets)
         for _ in range(cfg.optim_steps):
             run.agent.update(oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, run.rng))
         run.agent.update_targets()
@@ -113,7 +140,65 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
         rows.append((label, rate(lambda b=batch: run.agent.update(b), 5, seconds)))
         floor = plain_ddpg_update(dims["o"] + dims["g"], dims["u"], cfg.hidden, cfg.layers, batch_size)
         rows.append((f"    plain eager-PyTorch DDPG update, batch {batch_size}", rate(floor, 5, seconds)))
+    if run.demo_buf is not None:
+        rows += demo_mechanism_cost(run, seconds)
     return rows
+
+
+def demo_mechanism_cost(run: oe.Run, seconds: float) -> list[tuple[str, float]]:
+    """Sampling + update at the run's batch size with the paper's demo mechanisms (N_D demo rows,
+    Q-filter, BC loss) and without them (all rows from R, no BC), on equal networks."""
+    cfg = run.cfg
+    plain_cfg = dataclasses.replace(cfg, bc=False, qfilter=False)
+    plain = oe.Agent(plain_cfg, run.dims)
+    plain.load_state_dict(run.agent.state_dict())
+
+    def with_demos():
+        run.agent.update(oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, run.rng))
+
+    def without():
+        plain.update(oe.sample_minibatch(plain_cfg, run.buffer, None, run.reward_fn, run.rng))
+    # interleaved, best of 3 each, so that a change in machine load hits both alike
+    a, b = 0.0, 0.0
+    for _ in range(3):
+        a, b = max(a, rate(with_demos, 3, seconds / 3)), max(b, rate(without, 3, seconds / 3))
+    return [(f"(f) step with demo rows, Q-filter and BC, batch {cfg.batch_size} (sampling included)", a),
+            (f"    the same step without them: the demo mechanisms add {b / a - 1:.0%}", b)]
+
+
+def worker_scaling(argv: list[str], workers: int, epochs: int) -> str:
+    """Env steps per second of `workers` torchrun workers against one process, same flags, from the
+    runs' own logs (every worker's steps counted; the first epoch, which warms up, left out)."""
+    flags = argv + ["--epochs", str(epochs), "--no-progress", "--test-episodes", "2"]
+    lines = ["| processes | env steps/s (all workers) | speed-up |", "|---:|---:|---:|"]
+    base = None
+    for n in (1, workers):
+        with tempfile.TemporaryDirectory() as tmp:
+            launcher = [sys.executable] if n == 1 else [sys.executable, "-m", "torch.distributed.run", "--standalone",
+                                                        f"--nproc_per_node={n}"]
+            here = os.path.dirname(os.path.abspath(__file__))
+            r = subprocess.run(launcher + [os.path.join(here, "oe.py"), *flags, "--run-dir", tmp],
+                               capture_output=True, text=True)
+            if r.returncode:
+                raise oe.UsageError(f"the {n}-process run failed: {r.stderr.strip().splitlines()[-1]}")
+            log = plot_results.read(os.path.join(tmp, "progress.csv"))
+        value = (log["env_steps"][-1] - log["env_steps"][0]) / (log["wall_s"][-1] - log["wall_s"][0])
+        base = base or value
+        lines.append(f"| {n} | {value:,.0f} | {value / base:.2f} |")
+    return "\n".join(lines)
+
+
+def strip_benchmark_flags(argv: list[str]) -> list[str]:
+    """The oe.py flags among benchmark.py's: drops its own and --epochs (the scaling runs set their own)."""
+    own, kept, skip = {"--workers", "--scaling-epochs", "--seconds", "--out", "--epochs"}, [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a.split("=")[0] in own:
+            skip = "=" not in a
+        else:
+            kept.append(a)
+    return kept
 
 
 def plain_ddpg_update(n_in: int, n_act: int, hidden: int, layers: int, batch_size: int):
@@ -170,7 +255,20 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="also write the table to this file")
     p.add_argument("--env-rates", action="store_true", help="only the step rates of FetchPickAndPlace and "
                    "FetchStack with 1, 2, 3 and 6 blocks beside their physics")
+    p.add_argument("--workers", type=int, help="instead, compare the env steps/s of this many torchrun "
+                   "workers with one process (short training runs with the other flags given)")
+    p.add_argument("--scaling-epochs", type=int, default=4, help="epochs of each --workers run")
     args = p.parse_args(argv)
+    if args.workers:
+        if args.workers < 2 or args.scaling_epochs < 3:
+            raise oe.UsageError("--workers must be at least 2 and --scaling-epochs at least 3")
+        passed = list(argv if argv is not None else sys.argv[1:])
+        text = worker_scaling(strip_benchmark_flags(passed), args.workers, args.scaling_epochs)
+        print(text)
+        if args.out:
+            with open(args.out, "w") as f:
+                f.write(text + "\n")
+        return 0
     if args.env_rates:
         text = env_rates(["FetchPickAndPlace", "FetchStack1", "FetchStack2", "FetchStack3", "FetchStack6"],
                          args.seconds)

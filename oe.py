@@ -290,6 +290,10 @@ class Normalizer:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return torch.clamp((x - self._mean_t) / self._std_t, -self.clip, self.clip)
 
+    def numpy(self, x: np.ndarray) -> np.ndarray:
+        """The same map on a numpy array (for acting, see Agent.act)."""
+        return np.clip((x - self.mean) / self.std, -self.clip, self.clip)
+
     def state_dict(self) -> dict:
         return {"sum": torch.from_numpy(self.sum), "sumsq": torch.from_numpy(self.sumsq), "count": self.count}
 
@@ -470,6 +474,13 @@ class Agent:
             p.requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
+        self._acting_layers = self._numpy_views(self.actor)
+
+    @staticmethod
+    def _numpy_views(actor: Actor) -> list:
+        """(W^T, b) of each layer as numpy arrays sharing the parameters' memory, not copies: the
+        optimiser and load_state_dict update parameters in place, so the views are always current."""
+        return [(m.weight.detach().numpy().T, m.bias.detach().numpy()) for m in actor.net if isinstance(m, nn.Linear)]
 
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
         """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised."""
@@ -483,11 +494,19 @@ class Agent:
         self.o_norm.update(np.clip(transitions["o"], -c, c))
         self.g_norm.update(np.clip(transitions["g"], -c, c))
 
-    @torch.no_grad()
     def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
         """pi(s, g) for a batch of envs; with exploration (HER code): Gaussian noise of std
-        noise_eps, then with probability random_eps a uniform random action instead."""
-        u = self.actor(self.inputs(o, g)).numpy()
+        noise_eps, then with probability random_eps a uniform random action instead.
+
+        The actor's forward pass runs here in numpy on views of its own parameters: at a batch of a
+        few envs, torch's per-operation dispatch costs more than the arithmetic (about 3x; the
+        benchmark's row (c)), and acting happens at every env step. Same function, same weights."""
+        c = self.cfg.clip_obs
+        x = np.concatenate([self.o_norm.numpy(np.clip(o, -c, c)), self.g_norm.numpy(np.clip(g, -c, c))], axis=-1)
+        for w_t, b in self._acting_layers[:-1]:
+            x = np.maximum(x @ w_t + b, 0.0)
+        w_t, b = self._acting_layers[-1]
+        u = np.tanh(x @ w_t + b)
         if explore:
             u = np.clip(u + self.cfg.noise_eps * rng.standard_normal(u.shape), -1.0, 1.0)
             random = rng.random(u.shape[0]) < self.cfg.random_eps
@@ -560,6 +579,7 @@ class Agent:
     def load_state_dict(self, d: dict):
         for name, sd in d.items():
             getattr(self, name).load_state_dict(sd)
+        self._acting_layers = self._numpy_views(self.actor)     # in place already; rebuilt to be sure
 
 
 def world() -> tuple[int, int]:

@@ -69,3 +69,33 @@ def test_every_config_field_has_a_flag_with_help():
     flags = {a.dest: a for a in parser._actions}
     for f in dataclasses.fields(oe.Config):
         assert f.name in flags and flags[f.name].help
+
+
+def test_acting_computes_the_torch_actor_on_its_current_parameters():
+    """Agent.act runs the actor in numpy (speed); it must stay the same function as the actor
+    through optimisation steps and checkpoint loads."""
+    cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=2, batch_size=8).resolved()
+    dims = {"o": 10, "g": 3, "u": 4, "T": 5}
+    agent, rng = oe.Agent(cfg, dims), np.random.default_rng(0)
+    o, g = rng.normal(size=(3, 10)).astype(np.float32) * 5, rng.normal(size=(3, 3)).astype(np.float32)
+
+    def torch_actor():
+        with torch.no_grad():
+            return agent.actor(agent.inputs(o, g)).numpy()
+
+    def check():
+        np.testing.assert_allclose(agent.act(o, g, explore=False, rng=rng), torch_actor(), atol=1e-6)
+
+    check()
+    agent.update_normalizer({"o": rng.normal(size=(50, 10)) * 3, "g": rng.normal(size=(50, 3))})
+    batch = {"o": rng.normal(size=(8, 10)).astype(np.float32), "g": rng.normal(size=(8, 3)).astype(np.float32),
+             "o2": rng.normal(size=(8, 10)).astype(np.float32), "u": rng.uniform(-1, 1, (8, 4)).astype(np.float32),
+             "r": -np.ones(8, np.float32), "is_demo": np.zeros(8, bool)}
+    before = agent.act(o, g, explore=False, rng=rng)
+    for _ in range(3):
+        agent.update(batch)
+    assert not np.allclose(agent.act(o, g, explore=False, rng=rng), before)
+    check()
+    other = oe.Agent(cfg, dims)
+    other.load_state_dict(agent.state_dict())
+    np.testing.assert_allclose(other.act(o, g, explore=False, rng=rng), torch_actor(), atol=1e-6)
