@@ -6,6 +6,7 @@ variant_flags() {
     no-bc) flags="--no-bc --no-qfilter" ;;
     no-qfilter) flags="--no-qfilter" ;;
     no-resets) flags="--no-resets" ;;
+    bc-only) flags="--bc-only" ;;
     *) echo "unknown variant $1" >&2; exit 2 ;;
   esac
 }
