@@ -2,6 +2,7 @@
 
     python plot_results.py results/pick_and_place
     python plot_results.py results/her --only bitflip10 --name bitflip10
+    python plot_results.py results/pick_and_place --speedup oe her    # steps to 0.5 and 0.9, ratio
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -19,7 +20,7 @@ import numpy as np
 
 TARGET = 0.9          # the success level of the issue's goal
 WINDOW = 5            # consecutive evaluations averaged before comparing with TARGET
-ORDER = ("oe", "her", "no-bc", "no-qfilter", "no-resets")
+ORDER = ("oe", "her", "no-bc", "no-qfilter", "no-resets", "bc-only")
 
 
 def read(path: str) -> dict:
@@ -28,11 +29,11 @@ def read(path: str) -> dict:
     return {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", "test_success", "wall_s")}
 
 
-def time_to_target(run: dict) -> tuple[float, float, float] | None:
-    """(env steps, wall seconds, lowest success afterwards) when the WINDOW-mean first reaches TARGET."""
+def time_to_target(run: dict, target: float = TARGET) -> tuple[float, float, float] | None:
+    """(env steps, wall seconds, lowest success afterwards) when the WINDOW-mean first reaches target."""
     s = run["test_success"]
     for i in range(WINDOW - 1, len(s)):
-        if s[i - WINDOW + 1:i + 1].mean() >= TARGET:
+        if s[i - WINDOW + 1:i + 1].mean() >= target:
             return run["env_steps"][i], run["wall_s"][i], s[i + 1:].min() if i + 1 < len(s) else np.nan
     return None
 
@@ -76,17 +77,50 @@ def summary(variants: dict) -> str:
     return "\n".join(lines)
 
 
+def steps_to(runs: dict, target: float) -> tuple[float, bool]:
+    """Median over seeds of the env steps until the WINDOW-eval mean reaches target, and whether it is
+    only a lower bound: a seed that never got there counts as the length of its run."""
+    steps = [hit[0] if (hit := time_to_target(r, target)) else r["env_steps"][-1] for r in runs.values()]
+    censored = [time_to_target(r, target) is None for r in runs.values()]
+    median = float(np.median(steps))
+    return median, any(c and s >= median for c, s in zip(censored, steps))
+
+
+def speedup(variants: dict, fast: str, slow: str, targets=(0.5, 0.9)) -> str:
+    """The paper's first claim as a table: for each target, the median env steps `fast` and `slow`
+    need (">" where seeds never got there within their runs) and the ratio slow / fast."""
+    lines = [f"| target | {fast}: median env steps | {slow}: median env steps | {slow} / {fast} |",
+             "|---:|---:|---:|---:|"]
+    for target in targets:
+        (f, f_bound), (s_, s_bound) = steps_to(variants[fast], target), steps_to(variants[slow], target)
+        ratio = "n/a" if f_bound else f"{'> ' if s_bound else ''}{s_ / f:.0f}x"
+        lines.append(f"| {target} | {'> ' * f_bound}{f:,.0f} | {'> ' * s_bound}{s_:,.0f} | {ratio} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     import argparse
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folder", nargs="?", default="results/pick_and_place")
     p.add_argument("--only", default="", help="only the variants whose name starts with this")
     p.add_argument("--name", default="", help="write <name>.png and <name>.md instead of success.png and summary.md")
+    p.add_argument("--speedup", nargs=2, metavar=("FAST", "SLOW"), help="instead, the env steps each of two "
+                   "variants needs to reach 0.5 and 0.9, and their ratio (written to speedup.md)")
     args = p.parse_args(argv)
     variants = {k: v for k, v in load(args.folder).items() if k.startswith(args.only)}
     if not variants:
         print(f"error: no <variant>/seed<k>.csv files under {args.folder}", file=sys.stderr)
         return 2
+    if args.speedup:
+        missing = [v for v in args.speedup if v not in variants]
+        if missing:
+            print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)
+            return 2
+        text = speedup(variants, *args.speedup)
+        with open(os.path.join(args.folder, "speedup.md"), "w") as f:
+            f.write(text + "\n")
+        print(text)
+        return 0
     png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
     plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)))
     text = summary(variants)

@@ -1,0 +1,26 @@
+"""The results tables: when a curve first holds a target, and the speed-up claim's ratio."""
+import numpy as np
+
+import plot_results
+
+
+def run(successes, steps_per_epoch=1000):
+    s = np.asarray(successes, float)
+    return {"env_steps": steps_per_epoch * np.arange(1, len(s) + 1), "test_success": s,
+            "wall_s": 10.0 * np.arange(1, len(s) + 1)}
+
+
+def test_a_target_is_reached_when_the_mean_of_5_consecutive_evaluations_first_gets_there():
+    r = run([0, 0, 1, 1, 1, 1, 1, 0.5, 1])        # single 1.0s early; first 5-mean >= 0.9 ends at epoch 7
+    steps, wall, lowest_after = plot_results.time_to_target(r, 0.9)
+    assert (steps, wall, lowest_after) == (7000, 70.0, 0.5)
+    assert plot_results.time_to_target(run([0.5] * 10), 0.9) is None
+
+
+def test_seeds_that_never_reach_the_target_make_the_median_a_lower_bound():
+    fast = {"0": run([1] * 10), "1": run([0] * 2 + [1] * 8), "2": run([0] * 4 + [1] * 6)}
+    slow = {"0": run([0] * 20), "1": run([0] * 20), "2": run([0] * 14 + [1] * 6)}
+    assert plot_results.steps_to(fast, 0.5) == (5000.0, False)     # 5000, 5000, 7000
+    assert plot_results.steps_to(slow, 0.5) == (20000.0, True)
+    table = plot_results.speedup({"oe": fast, "her": slow}, "oe", "her", targets=(0.5,))
+    assert table.splitlines()[-1] == "| 0.5 | 5,000 | > 20,000 | > 4x |"
