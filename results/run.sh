@@ -4,7 +4,10 @@
 # curve to results/GROUP/VARIANT/seedSEED.csv and writes beside it seedSEED.txt: the command, the
 # commit, the machine and the wall time. The code runs from a snapshot of commit $OE_COMMIT
 # (default: HEAD), so that edits made while a queue of runs is going cannot change waiting runs.
+# $LAUNCH starts oe.py (default: python); for data-parallel workers, for example
+#   LAUNCH="python -m torch.distributed.run --standalone --nproc_per_node=2"
 set -eu
+launch=${LAUNCH:-python}
 group=$1 variant=$2 seed=$3; shift 3
 repo=$(pwd)
 commit=${OE_COMMIT:-$(git rev-parse --short HEAD)}
@@ -13,12 +16,12 @@ snap=/tmp/oe-snapshot-$commit
 dir=$repo/runs/$group/$variant-s$seed
 out=$repo/results/$group/$variant
 mkdir -p "$out"
-cmd="python oe.py $* --seed $seed --no-progress"
+cmd="$launch oe.py $* --seed $seed --no-progress"
 start=$(date -u +%FT%TZ); t0=$(date +%s)
 if [ -f "$dir/checkpoint.pt" ]; then
-  (cd "$snap" && python oe.py --resume "$dir" --no-progress)
+  (cd "$snap" && $launch oe.py --resume "$dir" --no-progress)
 else
-  (cd "$snap" && python oe.py "$@" --seed "$seed" --run-dir "$dir" --no-progress)
+  (cd "$snap" && $launch oe.py "$@" --seed "$seed" --run-dir "$dir" --no-progress)
 fi
 cp "$dir/progress.csv" "$out/seed$seed.csv"
 cat > "$out/seed$seed.txt" <<INFO
