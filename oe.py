@@ -763,30 +763,41 @@ class Run:
         self.history.append(row)
         return row
 
+    def worker_state(self) -> dict:
+        """What is this worker's own: its replay buffer and its random generators."""
+        return {"buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state(),
+                "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in self.envs + self.eval_envs]}
+
     def state_dict(self) -> dict:
-        envs = self.envs + self.eval_envs
+        """The shared state once, and every worker's own state (gathered to rank 0: with several
+        workers every rank must call this together), so that a resume is exact for any worker count."""
+        workers = [self.worker_state()]
+        if self.world > 1:
+            gathered = [None] * self.world if self.rank == 0 else None
+            torch.distributed.gather_object(workers[0], gathered, dst=0)
+            workers = gathered
         return {"config": dataclasses.asdict(self.cfg), "env_id": env_id(self.cfg.env), "dims": self.dims,
                 "epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
-                "history": self.history, "agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
-                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-                "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in envs]}
+                "history": self.history, "agent": self.agent.state_dict(), "workers": workers}
 
     def load_state_dict(self, d: dict):
-        """Everything on rank 0 (exact). Other workers take the networks, optimisers and normaliser,
-        but rank 0's buffer and generators are its own: they start with empty buffers and fresh
-        generators (a multi-worker resume is not exact)."""
+        """Everything, exactly: the shared state, and this rank's own buffer and generators."""
         if d["dims"] != self.dims:
             raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {self.cfg.env}: {self.dims}")
+        # checkpoints of single-process runs before per-worker state kept it at the top level
+        workers = d.get("workers") or [{k: d[k] for k in ("buffer", "rng", "torch_rng", "env_rngs")}]
+        if len(workers) != self.world:
+            raise UsageError(f"the checkpoint was written by {len(workers)} worker(s); resume it with the same "
+                             f"number (now {self.world}), e.g. torchrun --nproc_per_node={len(workers)}")
         self.epoch, self.env_steps, self.optim_steps = d["epoch"], d["env_steps"], d["optim_steps"]
         self.history = d["history"]
         self.agent.load_state_dict(d["agent"])
-        if self.rank > 0:
-            self.rng = np.random.default_rng([self.cfg.seed, self.rank, self.epoch])
-            return
-        self.buffer.load_state_dict(d["buffer"])
-        self.rng.bit_generator.state = d["rng"]
-        torch.set_rng_state(d["torch_rng"])
-        for env, state in zip(self.envs + self.eval_envs, d["env_rngs"]):
+        own = workers[self.rank]
+        self.buffer.load_state_dict(own["buffer"])
+        self.rng.bit_generator.state = own["rng"]
+        torch.set_rng_state(own["torch_rng"])
+        for env, state in zip(self.envs + self.eval_envs, own["env_rngs"]):
             env.unwrapped.np_random.bit_generator.state = state
 
 
@@ -797,10 +808,10 @@ def _progress(it, desc: str, enabled: bool):
     return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
 
 
-def save_checkpoint(run: Run, path: str):
+def save_checkpoint(state: dict, path: str):
     """Atomic: written beside the target and renamed, so a kill never leaves half a checkpoint."""
     tmp = path + ".tmp"
-    torch.save(run.state_dict(), tmp)
+    torch.save(state, tmp)
     os.replace(tmp, path)
 
 
@@ -854,10 +865,13 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
             json.dump({**dataclasses.asdict(cfg), "workers": run.world}, f, indent=2)
     while run.epoch < cfg.epochs:
         row = run.train_epoch()
+        state = run.state_dict()                    # every worker takes part: it gathers their buffers
         if writer:
             print(epoch_summary(row), flush=True)
             write_logs(run)
-            save_checkpoint(run, os.path.join(cfg.run_dir, CHECKPOINT))
+            save_checkpoint(state, os.path.join(cfg.run_dir, CHECKPOINT))
+    if run.world > 1:
+        torch.distributed.barrier()                 # no worker returns before rank 0's last checkpoint
     return run
 
 

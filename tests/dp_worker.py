@@ -19,4 +19,11 @@ torch.save({"params": {f"{name}.{k}": v for name in ("actor", "critic", "actor_t
             "buffer_o": torch.from_numpy(run.buffer.data["o"][:run.buffer.size]),
             "env_steps": run.env_steps, "local_transitions": run.buffer.size * run.dims["T"]},
            os.path.join(out, f"rank{run.rank}.pt"))
+# an exact resume with 2 workers: 1 epoch, then resumed to 2, ends as the uninterrupted run did
+split = oe.dataclasses.replace(cfg, epochs=1, run_dir=os.path.join(out, "split"))
+oe.train(split)
+resumed = oe.train(oe.dataclasses.replace(split, epochs=2), resume=oe.load_checkpoint(split.run_dir))
+torch.save({name: getattr(resumed.agent, name).state_dict() for name in ("actor", "critic")} |
+           {"buffer_o": torch.from_numpy(resumed.buffer.data["o"][:resumed.buffer.size])},
+           os.path.join(out, f"resumed{run.rank}.pt"))
 torch.distributed.destroy_process_group()

@@ -74,7 +74,8 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
     oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
     assert {"progress.csv", "success.png", "config.json", "checkpoint.pt"} <= set(os.listdir(d))
     ckpt = oe.load_checkpoint(str(d))
-    assert {"agent", "buffer", "rng", "torch_rng", "env_rngs", "config", "epoch"} <= set(ckpt)
+    assert {"agent", "workers", "config", "epoch"} <= set(ckpt)
+    assert {"buffer", "rng", "torch_rng", "env_rngs"} <= set(ckpt["workers"][0])
     assert set(ckpt["agent"]) >= {"actor_opt", "critic_opt", "o_norm", "g_norm"}
     r = run_cli("--play", str(d / "checkpoint.pt"))
     assert r.returncode == 0 and r.stdout.startswith("test success"), r.stderr
@@ -111,6 +112,15 @@ def test_checkpoint_of_another_env_is_refused_and_nothing_is_overwritten(tmp_pat
     one_line_error(run_cli("--resume", str(d), "--gamma", "0.9"), "--gamma")
     one_line_error(run_cli(*TINY, "--epochs", "1", "--run-dir", str(d)), "already holds a run", "--resume")
     assert {f: (d / f).read_bytes() for f in os.listdir(d)} == before
+
+
+def test_a_checkpoint_of_two_workers_resumes_only_with_two(tmp_path):
+    d = tmp_path / "run"
+    oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    ckpt = oe.load_checkpoint(str(d))
+    ckpt["workers"] = ckpt["workers"] * 2            # as if written by 2 torchrun workers
+    torch.save(ckpt, d / "checkpoint.pt")
+    one_line_error(run_cli("--resume", str(d), "--epochs", "2"), "2 worker(s)", "--nproc_per_node=2")
 
 
 def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
