@@ -995,7 +995,10 @@ def main(argv=None) -> int:
         for k, v in given.items():
             if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
                 raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")
-        cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}})
+        # the run continues where its checkpoint is (which may have been moved or copied), never in the
+        # directory it was first started in
+        run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."
+        cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}, "run_dir": run_dir})
         if world()[0] == 0:
             print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
         train(cfg, resume=ckpt)

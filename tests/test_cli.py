@@ -1,6 +1,7 @@
 """The command line: reproducible, resumable, and bad input is one line and a non-zero exit."""
 import csv
 import os
+import shutil
 import subprocess
 import sys
 
@@ -112,6 +113,16 @@ def test_checkpoint_of_another_env_is_refused_and_nothing_is_overwritten(tmp_pat
     one_line_error(run_cli("--resume", str(d), "--gamma", "0.9"), "--gamma")
     one_line_error(run_cli(*TINY, "--epochs", "1", "--run-dir", str(d)), "already holds a run", "--resume")
     assert {f: (d / f).read_bytes() for f in os.listdir(d)} == before
+
+
+def test_a_copied_run_resumes_in_the_copy_and_leaves_the_original_alone(tmp_path):
+    original, copy = tmp_path / "original", tmp_path / "copy"
+    oe.main(TINY + ["--epochs", "1", "--run-dir", str(original)])
+    shutil.copytree(original, copy)
+    before = {f: (original / f).read_bytes() for f in os.listdir(original)}
+    oe.main(["--resume", str(copy / "checkpoint.pt"), "--epochs", "2"])
+    assert {f: (original / f).read_bytes() for f in os.listdir(original)} == before
+    assert len(rows(copy)) == 2
 
 
 def test_a_checkpoint_of_two_workers_resumes_only_with_two(tmp_path):
