@@ -1,0 +1,25 @@
+"""benchmark.py prints every row it promises (figures themselves are measured, never asserted)."""
+import benchmark
+import demos
+
+
+def test_the_benchmark_table_has_every_row_including_the_demo_mechanisms_cost(tmp_path, capsys):
+    demo_file = str(tmp_path / "d.npz")
+    demos.save(demo_file, *demos.record("FetchPickAndPlace-v4", 3, seed=1))
+    out = tmp_path / "table.md"
+    assert benchmark.main(["--env", "FetchPickAndPlace", "--demos", demo_file, "--n-demos", "3", "--hidden", "16",
+                           "--layers", "1", "--optim-steps", "2", "--seconds", "0.05", "--out", str(out),
+                           "--run-dir", str(tmp_path / "run")]) == 0
+    table = out.read_text()
+    for row in ("(a) physics floor", "(b) env step", "(b) env episodes", "(c) oe.py rollout loop",
+                "resets to demo states", "(d) training", "(e) one optimisation step, batch 256",
+                "plain eager-PyTorch DDPG update, batch 1024", "(f) step with demo rows", "demo mechanisms add",
+                "peak memory"):
+        assert row in table, row
+    assert table in capsys.readouterr().out
+
+
+def test_the_worker_comparison_passes_on_only_oe_flags():
+    argv = ["--env", "FetchPush", "--workers", "2", "--scaling-epochs=3", "--seconds", "1", "--epochs", "9",
+            "--cycles", "5"]
+    assert benchmark.strip_benchmark_flags(argv) == ["--env", "FetchPush", "--cycles", "5"]
