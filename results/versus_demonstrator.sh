@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The final policies of a results group against the demonstrator that made their demonstrations:
+# success rate and median steps to first success, each policy on 200 test episodes (`oe.py --play`),
+# the demonstrator on its own demo file (`demos.py --describe`; same env, same reset distribution).
+# Usage: results/versus_demonstrator.sh GROUP ENV DEMO_FILE   -> results/GROUP/versus_demonstrator.md
+# (needs the runs' checkpoints in runs/GROUP/, which are not committed)
+set -eu
+group=$1 env=$2 demos=$3
+out=results/$group/versus_demonstrator.md
+{
+  echo "| policy | success (200 test episodes) | median steps to success |"
+  echo "|---|---:|---:|"
+  d=$(python demos.py --env "$env" --describe "$demos" 2>/dev/null)
+  echo "| demonstrator ($(basename "$demos")) | $(echo "$d" | sed -E 's/.*success ([0-9.]+) over ([0-9]+) episodes.*/\1 (its \2 episodes)/') | $(echo "$d" | sed -E 's/.*steps to success ([0-9.]+).*/\1/') |"
+  for dir in runs/$group/*/; do
+    [ -f "$dir/checkpoint.pt" ] || continue
+    p=$(python oe.py --play "$dir" --test-episodes 200 2>/dev/null)
+    echo "| $(basename "$dir") | $(echo "$p" | sed -E 's/test success ([0-9.]+).*/\1/') | $(echo "$p" | sed -E 's/.*steps to success ([0-9.]+).*/\1/') |"
+  done
+} > "$out"
+cat "$out"
