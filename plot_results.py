@@ -3,6 +3,7 @@
     python plot_results.py results/pick_and_place
     python plot_results.py results/her --only bitflip10 --name bitflip10
     python plot_results.py results/pick_and_place --speedup oe her    # steps to 0.5 and 0.9, ratio
+    python plot_results.py results/scale --also results/pick_and_place/oe   # beside another folder's runs
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -104,10 +105,19 @@ def main(argv=None) -> int:
     p.add_argument("folder", nargs="?", default="results/pick_and_place")
     p.add_argument("--only", default="", help="only the variants whose name starts with this")
     p.add_argument("--name", default="", help="write <name>.png and <name>.md instead of success.png and summary.md")
+    p.add_argument("--also", action="append", default=[], metavar="FOLDER/VARIANT",
+                   help="add the runs of another folder's variant to the plot and table (repeatable)")
     p.add_argument("--speedup", nargs=2, metavar=("FAST", "SLOW"), help="instead, the env steps each of two "
                    "variants needs to reach 0.5 and 0.9, and their ratio (written to speedup.md)")
     args = p.parse_args(argv)
     variants = {k: v for k, v in load(args.folder).items() if k.startswith(args.only)}
+    for extra in args.also:
+        group, name = os.path.split(os.path.normpath(extra))
+        runs = load(group).get(name)
+        if not runs:
+            print(f"error: no seed<k>.csv files in {extra}", file=sys.stderr)
+            return 2
+        variants[f"{name} ({os.path.basename(group)})"] = runs
     if not variants:
         print(f"error: no <variant>/seed<k>.csv files under {args.folder}", file=sys.stderr)
         return 2

@@ -24,3 +24,15 @@ def test_seeds_that_never_reach_the_target_make_the_median_a_lower_bound():
     assert plot_results.steps_to(slow, 0.5) == (20000.0, True)
     table = plot_results.speedup({"oe": fast, "her": slow}, "oe", "her", targets=(0.5,))
     assert table.splitlines()[-1] == "| 0.5 | 5,000 | > 20,000 | > 4x |"
+
+
+def test_also_adds_another_folders_variant_to_the_plot_and_table(tmp_path):
+    for folder, variant in (("a", "fast"), ("b", "slow")):
+        (tmp_path / folder / variant).mkdir(parents=True)
+        with open(tmp_path / folder / variant / "seed0.csv", "w") as f:
+            f.write("env_steps,test_success,wall_s\n" + "".join(f"{1000 * i},{i / 10},{i}\n" for i in range(1, 11)))
+    assert plot_results.main([str(tmp_path / "a"), "--also", str(tmp_path / "b" / "slow")]) == 0
+    table = (tmp_path / "a" / "summary.md").read_text()
+    assert "| fast | 0 |" in table and "| slow (b) | 0 |" in table
+    assert (tmp_path / "a" / "success.png").exists()
+    assert plot_results.main([str(tmp_path / "a"), "--also", str(tmp_path / "b" / "none")]) == 2
