@@ -664,7 +664,7 @@ def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, expl
     return ep, {"success": success, "from_demo": from_demo, "first_success": first_success}
 
 
-def test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
+def play_test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
     """n test episodes of the deterministic policy (no noise, no resets): per episode, success at the
     last step and the step at which the goal was first met (nan if never)."""
     success, first = [], []
@@ -677,7 +677,7 @@ def test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np
 
 def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> float:
     """Test success rate, averaged over every worker's episodes."""
-    local = test_episodes(envs, agent, dims, n_episodes, rng)["success"]
+    local = play_test_episodes(envs, agent, dims, n_episodes, rng)["success"]
     total, count = allreduce_sum(np.array([local.sum(), len(local)]))
     return float(total / count)
 
@@ -953,7 +953,7 @@ def play(path: str, given: dict) -> dict:
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
     run.agent.load_state_dict(ckpt["agent"])
-    episodes = test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
+    episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
     return summarise_episodes(episodes["success"], episodes["first_success"])
 
 

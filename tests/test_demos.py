@@ -206,7 +206,7 @@ def test_describe_prints_a_demo_files_success_and_steps_to_success(pick_file, ca
 def test_a_policys_steps_to_success_come_from_the_envs_own_success_flag(pick_env):
     cfg = oe.Config(env="FetchPickAndPlace", demos="none", hidden=8, layers=1).resolved()
     dims = dims_of(pick_env)
-    episodes = oe.test_episodes([pick_env], oe.Agent(cfg, dims), dims, 3, np.random.default_rng(0))
+    episodes = oe.play_test_episodes([pick_env], oe.Agent(cfg, dims), dims, 3, np.random.default_rng(0))
     met = ~np.isnan(episodes["first_success"])
     assert (episodes["success"][~met] == 0).all()      # never met: cannot have succeeded at the end
     summary = oe.summarise_episodes(np.array([1.0, 0.0, 1.0]), np.array([12.0, np.nan, 20.0]))
