@@ -34,6 +34,7 @@ import mujoco
 import numpy as np
 import torch
 
+import cli
 import oe
 import plot_results
 
@@ -249,7 +250,7 @@ def table(cfg: oe.Config, rows, floor) -> str:
 
 
 def main(argv=None) -> int:
-    p = oe.build_parser()
+    p = cli.build_parser()
     p.description = __doc__.split("\n")[0]
     p.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
     p.add_argument("--out", help="also write the table to this file")
@@ -279,7 +280,7 @@ def main(argv=None) -> int:
         return 0
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(oe.Config) if hasattr(args, f.name)}
     given.setdefault("run_dir", "/tmp/oe-benchmark")
-    cfg = oe.config_from_args(given)
+    cfg = cli.config_from_args(given)
     rows = measure(cfg, args.seconds)
     text = table(cfg, rows, rows[0][1])
     print(text)
@@ -290,4 +291,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(oe.cli(main))
+    sys.exit(cli.cli(main))

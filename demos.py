@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+import cli
 import oe
 
 DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
@@ -462,4 +463,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(oe.cli(main))
+    sys.exit(cli.cli(main))

@@ -14,7 +14,8 @@ The file reads in the order of the paper:
   8. The update step and the target networks.
   9. Rollouts, with resets to demonstration states (IV-D), and the deterministic evaluation.
  10. The training loop (epochs / cycles / episodes / optimisation steps, as in HER), logging, checkpoints.
- 11. Command line.
+ 11. Command line: in cli.py (one flag per Config field, their checks, --resume, --play); the
+     data-parallel plumbing (torchrun workers) is in distributed.py.
 
 Equations, in the paper's notation (s includes the goal g):
   critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [-1/(1-gamma), 0];   L_Q = mean (Q(s,a) - y)^2
@@ -41,7 +42,6 @@ Run:  python oe.py --env BitFlip --n-bits 10 --her-strategy future   (DDPG + HER
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import copy
 import csv
@@ -58,6 +58,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn as nn
+
+from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 
 # ----------------------------------------------------------------------------------------------
 # 1. Config
@@ -582,44 +584,6 @@ class Agent:
         self._acting_layers = self._numpy_views(self.actor)     # in place already; rebuilt to be sure
 
 
-def world() -> tuple[int, int]:
-    """(rank, number of workers): (0, 1) unless started by torchrun."""
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
-        return torch.distributed.get_rank(), torch.distributed.get_world_size()
-    return 0, 1
-
-
-def allreduce_grads(net: nn.Module):
-    """Average gradients over data-parallel workers, in one flat all-reduce; nothing in one process."""
-    rank, n = world()
-    if n > 1:
-        grads = [p.grad for p in net.parameters()]
-        flat = torch.cat([g.flatten() for g in grads])
-        torch.distributed.all_reduce(flat)
-        flat /= n
-        offset = 0
-        for g in grads:
-            g.copy_(flat[offset:offset + g.numel()].view_as(g))
-            offset += g.numel()
-
-
-def allreduce_sum(x: np.ndarray) -> np.ndarray:
-    """Elementwise sum over workers of a float64 array; x itself in one process."""
-    if world()[1] == 1:
-        return x
-    t = torch.from_numpy(np.ascontiguousarray(x, np.float64))
-    torch.distributed.all_reduce(t)
-    return t.numpy()
-
-
-def broadcast_parameters(*nets: nn.Module):
-    """Make every worker start from rank 0's networks."""
-    if world()[1] > 1:
-        for net in nets:
-            for p in net.state_dict().values():
-                torch.distributed.broadcast(p, src=0)
-
-
 # ----------------------------------------------------------------------------------------------
 # 9. Rollouts, resets to demonstration states (Section IV-D), evaluation
 # ----------------------------------------------------------------------------------------------
@@ -673,6 +637,13 @@ def play_test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rn
         success.extend(stats["success"])
         first.extend(stats["first_success"])
     return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes])}
+
+
+def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
+    """Success rate over all episodes; median first-success step over the successful ones."""
+    steps = first_success[np.asarray(success, bool)]
+    return {"episodes": len(success), "success": float(np.mean(success)),
+            "median_steps_to_success": float(np.median(steps)) if len(steps) else math.nan}
 
 
 def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> float:
@@ -772,11 +743,7 @@ class Run:
     def state_dict(self) -> dict:
         """The shared state once, and every worker's own state (gathered to rank 0: with several
         workers every rank must call this together), so that a resume is exact for any worker count."""
-        workers = [self.worker_state()]
-        if self.world > 1:
-            gathered = [None] * self.world if self.rank == 0 else None
-            torch.distributed.gather_object(workers[0], gathered, dst=0)
-            workers = gathered
+        workers = gather_to_first(self.worker_state())
         return {"config": dataclasses.asdict(self.cfg), "env_id": env_id(self.cfg.env), "dims": self.dims,
                 "epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
                 "history": self.history, "agent": self.agent.state_dict(), "workers": workers}
@@ -870,151 +837,10 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
             print(epoch_summary(row), flush=True)
             write_logs(run)
             save_checkpoint(state, os.path.join(cfg.run_dir, CHECKPOINT))
-    if run.world > 1:
-        torch.distributed.barrier()                 # no worker returns before rank 0's last checkpoint
+    barrier()                                       # no worker returns before rank 0's last checkpoint
     return run
 
 
-# ----------------------------------------------------------------------------------------------
-# 11. Command line
-# ----------------------------------------------------------------------------------------------
-
-RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in dataclasses.fields(Config):
-        flag = "--" + f.name.replace("_", "-")
-        kw = {"default": argparse.SUPPRESS, "help": f.metadata["help"]}
-        if f.type == "bool":
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
-        else:
-            typ = {"int": int, "float": float, "str": str, "int | None": int, "float | None": float}[f.type]
-            p.add_argument(flag, type=typ, **kw)
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run whose checkpoint is in RUN_DIR")
-    p.add_argument("--play", metavar="CKPT", help="evaluate a checkpoint (file or run dir) and exit")
-    return p
-
-
-def config_from_args(given: dict) -> Config:
-    """A Config from explicitly given flags, refusing values and combinations that cannot work."""
-    cfg = Config(**given)
-    env_id(cfg.env)
-    if env_id(cfg.env) != "BitFlip-v0" and "n_bits" in given:
-        raise UsageError("--n-bits applies only to --env BitFlip")
-    if not env_id(cfg.env).startswith("FetchStack") and "reward" in given:
-        raise UsageError("--reward applies only to --env FetchStack")
-    if cfg.reward not in ("sparse", "step"):
-        raise UsageError(f"--reward must be sparse or step, got {cfg.reward!r}")
-    if cfg.n_bits < 1:
-        raise UsageError(f"--n-bits must be at least 1, got {cfg.n_bits}")
-    if cfg.her_strategy not in ("final", "future"):
-        raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
-    for name in ("epochs", "cycles", "num_envs", "test_episodes", "her_k", "n_demos", "hidden", "layers"):
-        if getattr(cfg, name) < 1:
-            raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
-    if not 0.0 <= cfg.reset_prob <= 1.0:
-        raise UsageError(f"--reset-prob must be in [0, 1], got {cfg.reset_prob}")
-    if not cfg.uses_demos:
-        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows") if n in given]
-        if demo_flags:
-            raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
-    elif cfg.demo_rows >= cfg.resolved().batch_size:
-        raise UsageError(f"--demo-rows ({cfg.demo_rows}) must be smaller than the batch size "
-                         f"({cfg.resolved().batch_size})")
-    if "reset_prob" in given and not cfg.resets:
-        raise UsageError("--reset-prob sets how often --resets happen, which --no-resets turns off")
-    if "qfilter" in given and cfg.qfilter and not cfg.bc:
-        raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
-    if cfg.bc_only:
-        if not cfg.uses_demos:
-            raise UsageError("--bc-only needs demonstrations, but --demos is none")
-        clash = [n for n in ("qfilter", "resets", "her_strategy") if n in given] + (["no-bc"] if not cfg.bc else [])
-        if clash:
-            raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
-                             f"cannot go with it")
-    if not cfg.run_dir:
-        name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
-        cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")
-    return cfg
-
-
-def play(path: str, given: dict) -> dict:
-    """Test a saved policy: its success rate and the median step at which successful episodes first
-    met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
-    ckpt = load_checkpoint(path)
-    cfg = Config(**ckpt["config"])
-    if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
-        raise UsageError(f"checkpoint {path} is for {ckpt['env_id']}, not {env_id(given['env'])}")
-    cfg = dataclasses.replace(cfg, demos="none", **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
-    run = Run(cfg)
-    if ckpt["dims"] != run.dims:
-        raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
-    run.agent.load_state_dict(ckpt["agent"])
-    episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
-    return summarise_episodes(episodes["success"], episodes["first_success"])
-
-
-def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
-    """Success rate over all episodes; median first-success step over the successful ones."""
-    steps = first_success[np.asarray(success, bool)]
-    return {"episodes": len(success), "success": float(np.mean(success)),
-            "median_steps_to_success": float(np.median(steps)) if len(steps) else math.nan}
-
-
-def cli(main_fn=None, argv=None) -> int:
-    """Run a command's main (oe.py's by default) with bad input reported as one line on stderr and
-    exit status 2, never a traceback. demos.py and benchmark.py use it too."""
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group("gloo")    # started by torchrun: one worker per process
-    try:
-        return (main_fn or main)(argv)
-    except UsageError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted; continue with --resume", file=sys.stderr)
-        return 130
-
-
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
-    if args.play:
-        result = play(args.play, given)
-        print(f"test success {result['success']:.3f} over {result['episodes']} episodes, "
-              f"median steps to success {result['median_steps_to_success']:.1f}")
-        return 0
-    if args.resume:
-        ckpt = load_checkpoint(args.resume)
-        saved = ckpt["config"]
-        if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
-            raise UsageError(f"checkpoint in {args.resume} is for {ckpt['env_id']}, not {env_id(given['env'])}")
-        for k, v in given.items():
-            if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
-                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")
-        # the run continues where its checkpoint is (which may have been moved or copied), never in the
-        # directory it was first started in
-        run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."
-        cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}, "run_dir": run_dir})
-        if world()[0] == 0:
-            print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
-        train(cfg, resume=ckpt)
-        return 0
-    cfg = config_from_args(given)
-    if os.path.exists(os.path.join(cfg.run_dir, CHECKPOINT)):
-        raise UsageError(f"{cfg.run_dir} already holds a run: continue it with --resume {cfg.run_dir} "
-                         f"or choose another --run-dir")
-    rank, workers = world()
-    if rank == 0:
-        print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"
-              + (f", {workers} workers" if workers > 1 else ""), flush=True)
-    train(cfg)
-    return 0
-
-
 if __name__ == "__main__":
-    import oe   # run as the module `oe`, so that demos.py and this file share one UsageError
-    sys.exit(oe.cli())
+    import cli   # the command line (cli.py); it imports this file as the module `oe`, which demos.py shares
+    sys.exit(cli.cli())

@@ -8,6 +8,7 @@ import sys
 import pytest
 import torch
 
+import cli
 import oe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -40,17 +41,17 @@ def assert_same_networks(a, b):
 
 def test_same_seed_gives_identical_logged_figures_and_networks(tmp_path):
     for name in ("a", "b"):
-        oe.main(TINY + ["--epochs", "2", "--seed", "3", "--run-dir", str(tmp_path / name)])
+        cli.main(TINY + ["--epochs", "2", "--seed", "3", "--run-dir", str(tmp_path / name)])
     assert rows(tmp_path / "a") == rows(tmp_path / "b")
     assert_same_networks(tmp_path / "a", tmp_path / "b")
-    oe.main(TINY + ["--epochs", "2", "--seed", "4", "--run-dir", str(tmp_path / "c")])
+    cli.main(TINY + ["--epochs", "2", "--seed", "4", "--run-dir", str(tmp_path / "c")])
     assert rows(tmp_path / "a") != rows(tmp_path / "c")
 
 
 def test_a_stopped_and_resumed_run_ends_exactly_like_the_run_that_never_stopped(tmp_path):
-    oe.main(TINY + ["--epochs", "4", "--run-dir", str(tmp_path / "whole")])
-    oe.main(TINY + ["--epochs", "2", "--run-dir", str(tmp_path / "split")])
-    oe.main(["--resume", str(tmp_path / "split"), "--epochs", "4"])
+    cli.main(TINY + ["--epochs", "4", "--run-dir", str(tmp_path / "whole")])
+    cli.main(TINY + ["--epochs", "2", "--run-dir", str(tmp_path / "split")])
+    cli.main(["--resume", str(tmp_path / "split"), "--epochs", "4"])
     assert rows(tmp_path / "whole") == rows(tmp_path / "split")
     assert_same_networks(tmp_path / "whole", tmp_path / "split")
 
@@ -62,9 +63,9 @@ def test_resume_with_demos_and_resets_is_exact(tmp_path):
     args = ["--env", "FetchPickAndPlace", "--demos", demo_file, "--n-demos", "3", "--cycles", "1",
             "--optim-steps", "2", "--batch-size", "32", "--demo-rows", "8", "--hidden", "16", "--layers", "1",
             "--test-episodes", "2", "--reset-prob", "0.5", "--no-progress"]
-    oe.main(args + ["--epochs", "3", "--run-dir", str(tmp_path / "whole")])
-    oe.main(args + ["--epochs", "1", "--run-dir", str(tmp_path / "split")])
-    oe.main(["--resume", str(tmp_path / "split"), "--epochs", "3"])
+    cli.main(args + ["--epochs", "3", "--run-dir", str(tmp_path / "whole")])
+    cli.main(args + ["--epochs", "1", "--run-dir", str(tmp_path / "split")])
+    cli.main(["--resume", str(tmp_path / "split"), "--epochs", "3"])
     assert rows(tmp_path / "whole") == rows(tmp_path / "split")
     assert_same_networks(tmp_path / "whole", tmp_path / "split")
     assert float(rows(tmp_path / "whole")[-1]["qfilter_accept"]) >= 0.0
@@ -72,7 +73,7 @@ def test_resume_with_demos_and_resets_is_exact(tmp_path):
 
 def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_path):
     d = tmp_path / "run"
-    oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    cli.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
     assert {"progress.csv", "success.png", "config.json", "checkpoint.pt"} <= set(os.listdir(d))
     ckpt = oe.load_checkpoint(str(d))
     assert {"agent", "workers", "config", "epoch"} <= set(ckpt)
@@ -106,7 +107,7 @@ def test_missing_checkpoint_is_a_one_line_error(tmp_path):
 
 def test_checkpoint_of_another_env_is_refused_and_nothing_is_overwritten(tmp_path):
     d = tmp_path / "run"
-    oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    cli.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
     before = {f: (d / f).read_bytes() for f in os.listdir(d)}
     one_line_error(run_cli("--play", str(d), "--env", "FetchReach"), "BitFlip-v0", "FetchReach-v4")
     one_line_error(run_cli("--resume", str(d), "--env", "FetchReach"), "BitFlip-v0", "FetchReach-v4")
@@ -117,17 +118,17 @@ def test_checkpoint_of_another_env_is_refused_and_nothing_is_overwritten(tmp_pat
 
 def test_a_copied_run_resumes_in_the_copy_and_leaves_the_original_alone(tmp_path):
     original, copy = tmp_path / "original", tmp_path / "copy"
-    oe.main(TINY + ["--epochs", "1", "--run-dir", str(original)])
+    cli.main(TINY + ["--epochs", "1", "--run-dir", str(original)])
     shutil.copytree(original, copy)
     before = {f: (original / f).read_bytes() for f in os.listdir(original)}
-    oe.main(["--resume", str(copy / "checkpoint.pt"), "--epochs", "2"])
+    cli.main(["--resume", str(copy / "checkpoint.pt"), "--epochs", "2"])
     assert {f: (original / f).read_bytes() for f in os.listdir(original)} == before
     assert len(rows(copy)) == 2
 
 
 def test_a_checkpoint_of_two_workers_resumes_only_with_two(tmp_path):
     d = tmp_path / "run"
-    oe.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    cli.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
     ckpt = oe.load_checkpoint(str(d))
     ckpt["workers"] = ckpt["workers"] * 2            # as if written by 2 torchrun workers
     torch.save(ckpt, d / "checkpoint.pt")

@@ -6,6 +6,7 @@ import os
 import numpy as np
 import torch
 
+import cli
 import oe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -65,7 +66,7 @@ def test_every_config_field_is_read_by_the_code():
 
 
 def test_every_config_field_has_a_flag_with_help():
-    parser = oe.build_parser()
+    parser = cli.build_parser()
     flags = {a.dest: a for a in parser._actions}
     for f in dataclasses.fields(oe.Config):
         assert f.name in flags and flags[f.name].help

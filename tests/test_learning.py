@@ -2,7 +2,7 @@
 import csv
 import os
 
-import oe
+import cli
 
 # DDPG + HER on 10 bits, 64x2 networks so that it runs in a couple of minutes on one core;
 # future relabelling (final does not solve n = 10 with DDPG in this budget, see README).
@@ -16,14 +16,14 @@ def success_curve(run_dir):
 
 
 def test_her_solves_10_bit_flipping_and_ddpg_alone_does_not(tmp_path):
-    oe.main(BITFLIP + ["--run-dir", str(tmp_path / "her")])
-    oe.main(BITFLIP + ["--no-her", "--run-dir", str(tmp_path / "ddpg")])
+    cli.main(BITFLIP + ["--run-dir", str(tmp_path / "her")])
+    cli.main(BITFLIP + ["--no-her", "--run-dir", str(tmp_path / "ddpg")])
     her, ddpg = success_curve(tmp_path / "her"), success_curve(tmp_path / "ddpg")
     assert max(her[-3:]) >= 0.9 and min(her[-3:]) >= 0.8, her
     assert max(ddpg) <= 0.1, ddpg
 
 
 def test_fetch_reach_reaches_90_percent_within_a_few_epochs(tmp_path):
-    oe.main(["--env", "FetchReach", "--epochs", "5", "--cycles", "10", "--test-episodes", "20", "--seed", "0",
+    cli.main(["--env", "FetchReach", "--epochs", "5", "--cycles", "10", "--test-episodes", "20", "--seed", "0",
              "--no-progress", "--run-dir", str(tmp_path / "reach")])
     assert max(success_curve(tmp_path / "reach")) >= 0.9

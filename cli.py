@@ -1,0 +1,143 @@
+"""The command line of oe.py: flags (one per Config field), their checks, --resume and --play.
+
+`python oe.py ...` runs `main` here; demos.py and benchmark.py report their bad input through `cli`
+too. Kept beside oe.py so that oe.py holds the algorithm and its training loop.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+
+from distributed import init_from_environment, world
+from oe import (CHECKPOINT, Config, Run, UsageError, env_id, load_checkpoint, play_test_episodes,
+                summarise_episodes, train)
+
+
+RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(Config):
+        flag = "--" + f.name.replace("_", "-")
+        kw = {"default": argparse.SUPPRESS, "help": f.metadata["help"]}
+        if f.type == "bool":
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        else:
+            typ = {"int": int, "float": float, "str": str, "int | None": int, "float | None": float}[f.type]
+            p.add_argument(flag, type=typ, **kw)
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run whose checkpoint is in RUN_DIR")
+    p.add_argument("--play", metavar="CKPT", help="evaluate a checkpoint (file or run dir) and exit")
+    return p
+
+
+def config_from_args(given: dict) -> Config:
+    """A Config from explicitly given flags, refusing values and combinations that cannot work."""
+    cfg = Config(**given)
+    env_id(cfg.env)
+    if env_id(cfg.env) != "BitFlip-v0" and "n_bits" in given:
+        raise UsageError("--n-bits applies only to --env BitFlip")
+    if not env_id(cfg.env).startswith("FetchStack") and "reward" in given:
+        raise UsageError("--reward applies only to --env FetchStack")
+    if cfg.reward not in ("sparse", "step"):
+        raise UsageError(f"--reward must be sparse or step, got {cfg.reward!r}")
+    if cfg.n_bits < 1:
+        raise UsageError(f"--n-bits must be at least 1, got {cfg.n_bits}")
+    if cfg.her_strategy not in ("final", "future"):
+        raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
+    for name in ("epochs", "cycles", "num_envs", "test_episodes", "her_k", "n_demos", "hidden", "layers"):
+        if getattr(cfg, name) < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
+    if not 0.0 <= cfg.reset_prob <= 1.0:
+        raise UsageError(f"--reset-prob must be in [0, 1], got {cfg.reset_prob}")
+    if not cfg.uses_demos:
+        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows") if n in given]
+        if demo_flags:
+            raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
+    elif cfg.demo_rows >= cfg.resolved().batch_size:
+        raise UsageError(f"--demo-rows ({cfg.demo_rows}) must be smaller than the batch size "
+                         f"({cfg.resolved().batch_size})")
+    if "reset_prob" in given and not cfg.resets:
+        raise UsageError("--reset-prob sets how often --resets happen, which --no-resets turns off")
+    if "qfilter" in given and cfg.qfilter and not cfg.bc:
+        raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
+    if cfg.bc_only:
+        if not cfg.uses_demos:
+            raise UsageError("--bc-only needs demonstrations, but --demos is none")
+        clash = [n for n in ("qfilter", "resets", "her_strategy") if n in given] + (["no-bc"] if not cfg.bc else [])
+        if clash:
+            raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
+                             f"cannot go with it")
+    if not cfg.run_dir:
+        name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
+        cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")
+    return cfg
+
+
+def play(path: str, given: dict) -> dict:
+    """Test a saved policy: its success rate and the median step at which successful episodes first
+    met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
+    ckpt = load_checkpoint(path)
+    cfg = Config(**ckpt["config"])
+    if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
+        raise UsageError(f"checkpoint {path} is for {ckpt['env_id']}, not {env_id(given['env'])}")
+    cfg = dataclasses.replace(cfg, demos="none", **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
+    run = Run(cfg)
+    if ckpt["dims"] != run.dims:
+        raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
+    run.agent.load_state_dict(ckpt["agent"])
+    episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
+    return summarise_episodes(episodes["success"], episodes["first_success"])
+
+
+def cli(main_fn=None, argv=None) -> int:
+    """Run a command's main (oe.py's by default) with bad input reported as one line on stderr and
+    exit status 2, never a traceback. demos.py and benchmark.py use it too."""
+    init_from_environment()
+    try:
+        return (main_fn or main)(argv)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; continue with --resume", file=sys.stderr)
+        return 130
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
+    if args.play:
+        result = play(args.play, given)
+        print(f"test success {result['success']:.3f} over {result['episodes']} episodes, "
+              f"median steps to success {result['median_steps_to_success']:.1f}")
+        return 0
+    if args.resume:
+        ckpt = load_checkpoint(args.resume)
+        saved = ckpt["config"]
+        if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
+            raise UsageError(f"checkpoint in {args.resume} is for {ckpt['env_id']}, not {env_id(given['env'])}")
+        for k, v in given.items():
+            if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
+                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")
+        # the run continues where its checkpoint is (which may have been moved or copied), never in the
+        # directory it was first started in
+        run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."
+        cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}, "run_dir": run_dir})
+        if world()[0] == 0:
+            print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
+        train(cfg, resume=ckpt)
+        return 0
+    cfg = config_from_args(given)
+    if os.path.exists(os.path.join(cfg.run_dir, CHECKPOINT)):
+        raise UsageError(f"{cfg.run_dir} already holds a run: continue it with --resume {cfg.run_dir} "
+                         f"or choose another --run-dir")
+    rank, workers = world()
+    if rank == 0:
+        print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"
+              + (f", {workers} workers" if workers > 1 else ""), flush=True)
+    train(cfg)
+    return 0
