@@ -48,7 +48,9 @@ def load(folder: str) -> dict:
     return dict(sorted(variants.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
 
 
-def plot(variants: dict, path: str, title: str):
+def plot(variants: dict, path: str, title: str, references: dict | None = None):
+    """Median test success over seeds with a min-max band; references: label -> level, drawn as
+    dashed lines (for example a demonstrator's own success rate)."""
     from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
     fig = Figure(figsize=(7, 4.5))
     ax = fig.subplots()
@@ -59,11 +61,14 @@ def plot(variants: dict, path: str, title: str):
         line, = ax.plot(steps, np.median(s, 0), label=f"{name} (median of {len(runs)})")
         ax.fill_between(steps, s.min(0), s.max(0), color=line.get_color(), alpha=0.15)
     ax.axhline(TARGET, color="grey", lw=0.8, ls=":")
+    for label, level in (references or {}).items():
+        ax.axhline(level, color="black", lw=1.0, ls="--", label=label)
     ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    return fig
 
 
 def summary(variants: dict) -> str:
@@ -109,7 +114,19 @@ def main(argv=None) -> int:
                    help="add the runs of another folder's variant to the plot and table (repeatable)")
     p.add_argument("--speedup", nargs=2, metavar=("FAST", "SLOW"), help="instead, the env steps each of two "
                    "variants needs to reach 0.5 and 0.9, and their ratio (written to speedup.md)")
+    p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
+                   help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
     args = p.parse_args(argv)
+    references = {}
+    for ref in args.reference:
+        label, _, level = ref.rpartition("=")
+        try:
+            references[label] = float(level)
+        except ValueError:
+            label = ""
+        if not label:
+            print(f"error: --reference wants LABEL=LEVEL with a number, got {ref!r}", file=sys.stderr)
+            return 2
     variants = {k: v for k, v in load(args.folder).items() if k.startswith(args.only)}
     for extra in args.also:
         group, name = os.path.split(os.path.normpath(extra))
@@ -132,7 +149,8 @@ def main(argv=None) -> int:
         print(text)
         return 0
     png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
-    plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)))
+    plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)),
+         references)
     text = summary(variants)
     with open(os.path.join(args.folder, md), "w") as f:
         f.write(text + "\n")

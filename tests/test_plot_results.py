@@ -36,3 +36,16 @@ def test_also_adds_another_folders_variant_to_the_plot_and_table(tmp_path):
     assert "| fast | 0 |" in table and "| slow (b) | 0 |" in table
     assert (tmp_path / "a" / "success.png").exists()
     assert plot_results.main([str(tmp_path / "a"), "--also", str(tmp_path / "b" / "none")]) == 2
+
+
+def test_a_reference_level_is_drawn_and_a_malformed_one_refused(tmp_path):
+    (tmp_path / "g" / "v").mkdir(parents=True)
+    with open(tmp_path / "g" / "v" / "seed0.csv", "w") as f:
+        f.write("env_steps,test_success,wall_s\n" + "".join(f"{1000 * i},{i / 10},{i}\n" for i in range(1, 11)))
+    assert plot_results.main([str(tmp_path / "g"), "--reference", "demonstrator=0.37"]) == 0
+    assert (tmp_path / "g" / "success.png").exists()
+    fig = plot_results.plot(plot_results.load(str(tmp_path / "g")), str(tmp_path / "p.png"), "t", {"demonstrator": 0.37})
+    dashed = [line for line in fig.axes[0].lines if line.get_label() == "demonstrator"]
+    assert len(dashed) == 1 and list(dashed[0].get_ydata()) == [0.37, 0.37]
+    assert plot_results.main([str(tmp_path / "g"), "--reference", "demonstrator"]) == 2
+    assert plot_results.main([str(tmp_path / "g"), "--reference", "demonstrator=high"]) == 2
