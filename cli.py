@@ -77,14 +77,19 @@ def config_from_args(given: dict) -> Config:
     return cfg
 
 
+def checkpoint_for(path: str, given: dict) -> dict:
+    """The checkpoint at path (a file or a run dir), refused if --env names another env."""
+    ckpt = load_checkpoint(path)
+    if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
+        raise UsageError(f"checkpoint {path} is for {ckpt['env_id']}, not {env_id(given['env'])}")
+    return ckpt
+
+
 def play(path: str, given: dict) -> dict:
     """Test a saved policy: its success rate and the median step at which successful episodes first
     met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
-    ckpt = load_checkpoint(path)
-    cfg = Config(**ckpt["config"])
-    if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
-        raise UsageError(f"checkpoint {path} is for {ckpt['env_id']}, not {env_id(given['env'])}")
-    cfg = dataclasses.replace(cfg, demos="none", **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
+    ckpt = checkpoint_for(path, given)
+    cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
     run = Run(cfg)
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
@@ -116,10 +121,8 @@ def main(argv=None) -> int:
               f"median steps to success {result['median_steps_to_success']:.1f}")
         return 0
     if args.resume:
-        ckpt = load_checkpoint(args.resume)
+        ckpt = checkpoint_for(args.resume, given)
         saved = ckpt["config"]
-        if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
-            raise UsageError(f"checkpoint in {args.resume} is for {ckpt['env_id']}, not {env_id(given['env'])}")
         for k, v in given.items():
             if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
                 raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")

@@ -121,12 +121,13 @@ def main(argv=None) -> int:
     for ref in args.reference:
         label, _, level = ref.rpartition("=")
         try:
-            references[label] = float(level)
+            value = float(level)
         except ValueError:
-            label = ""
-        if not label:
+            value = None
+        if not label or value is None:
             print(f"error: --reference wants LABEL=LEVEL with a number, got {ref!r}", file=sys.stderr)
             return 2
+        references[label] = value
     variants = {k: v for k, v in load(args.folder).items() if k.startswith(args.only)}
     for extra in args.also:
         group, name = os.path.split(os.path.normpath(extra))

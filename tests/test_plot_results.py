@@ -26,11 +26,16 @@ def test_seeds_that_never_reach_the_target_make_the_median_a_lower_bound():
     assert table.splitlines()[-1] == "| 0.5 | 5,000 | > 20,000 | > 4x |"
 
 
+def write_rising_run(variant_dir):
+    """One seed of a variant whose test success rises 0.1 per evaluation of 1,000 env steps."""
+    variant_dir.mkdir(parents=True)
+    with open(variant_dir / "seed0.csv", "w") as f:
+        f.write("env_steps,test_success,wall_s\n" + "".join(f"{1000 * i},{i / 10},{i}\n" for i in range(1, 11)))
+
+
 def test_also_adds_another_folders_variant_to_the_plot_and_table(tmp_path):
     for folder, variant in (("a", "fast"), ("b", "slow")):
-        (tmp_path / folder / variant).mkdir(parents=True)
-        with open(tmp_path / folder / variant / "seed0.csv", "w") as f:
-            f.write("env_steps,test_success,wall_s\n" + "".join(f"{1000 * i},{i / 10},{i}\n" for i in range(1, 11)))
+        write_rising_run(tmp_path / folder / variant)
     assert plot_results.main([str(tmp_path / "a"), "--also", str(tmp_path / "b" / "slow")]) == 0
     table = (tmp_path / "a" / "summary.md").read_text()
     assert "| fast | 0 |" in table and "| slow (b) | 0 |" in table
@@ -39,9 +44,7 @@ def test_also_adds_another_folders_variant_to_the_plot_and_table(tmp_path):
 
 
 def test_a_reference_level_is_drawn_and_a_malformed_one_refused(tmp_path):
-    (tmp_path / "g" / "v").mkdir(parents=True)
-    with open(tmp_path / "g" / "v" / "seed0.csv", "w") as f:
-        f.write("env_steps,test_success,wall_s\n" + "".join(f"{1000 * i},{i / 10},{i}\n" for i in range(1, 11)))
+    write_rising_run(tmp_path / "g" / "v")
     assert plot_results.main([str(tmp_path / "g"), "--reference", "demonstrator=0.37"]) == 0
     assert (tmp_path / "g" / "success.png").exists()
     fig = plot_results.plot(plot_results.load(str(tmp_path / "g")), str(tmp_path / "p.png"), "t", {"demonstrator": 0.37})
