@@ -8,7 +8,7 @@
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
 <folder>/summary.md (per variant and seed: env steps and wall time until the mean of 5 consecutive
-evaluations first reaches 0.9, the lowest success after that, and the final success).
+evaluations first reaches the target, 0.9 unless --target, the lowest success after that, and the final success).
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-TARGET = 0.9          # the success level of the issue's goal
+TARGET = 0.9          # the default success level of the tables (FetchPickAndPlace's goal; --target)
 WINDOW = 5            # consecutive evaluations averaged before comparing with TARGET
 ORDER = ("oe", "her", "no-bc", "no-qfilter", "no-resets", "bc-only")
 
@@ -48,7 +48,7 @@ def load(folder: str) -> dict:
     return dict(sorted(variants.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
 
 
-def plot(variants: dict, path: str, title: str, references: dict | None = None):
+def plot(variants: dict, path: str, title: str, references: dict | None = None, target: float = TARGET):
     """Median test success over seeds with a min-max band; references: label -> level, drawn as
     dashed lines (for example a demonstrator's own success rate)."""
     from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
@@ -60,7 +60,7 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None):
         s = np.stack([r["test_success"][:n] for r in runs.values()])
         line, = ax.plot(steps, np.median(s, 0), label=f"{name} (median of {len(runs)})")
         ax.fill_between(steps, s.min(0), s.max(0), color=line.get_color(), alpha=0.15)
-    ax.axhline(TARGET, color="grey", lw=0.8, ls=":")
+    ax.axhline(target, color="grey", lw=0.8, ls=":")
     for label, level in (references or {}).items():
         ax.axhline(level, color="black", lw=1.0, ls="--", label=label)
     ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
@@ -71,12 +71,12 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None):
     return fig
 
 
-def summary(variants: dict) -> str:
-    lines = [f"| variant | seed | env steps to {TARGET} ({WINDOW}-eval mean) | wall time | lowest after | "
+def summary(variants: dict, target: float = TARGET) -> str:
+    lines = [f"| variant | seed | env steps to {target} ({WINDOW}-eval mean) | wall time | lowest after | "
              f"final (last {WINDOW}) | steps run |", "|---|---|---:|---:|---:|---:|---:|"]
     for name, runs in variants.items():
         for seed, r in runs.items():
-            hit = time_to_target(r)
+            hit = time_to_target(r, target)
             reach = (f"{hit[0]:,.0f} | {hit[1] / 60:.1f} min | {hit[2]:.2f}" if hit else "not reached | | ")
             lines.append(f"| {name} | {seed} | {reach} | {r['test_success'][-WINDOW:].mean():.2f} | "
                          f"{r['env_steps'][-1]:,.0f} |")
@@ -113,10 +113,15 @@ def main(argv=None) -> int:
     p.add_argument("--also", action="append", default=[], metavar="FOLDER/VARIANT",
                    help="add the runs of another folder's variant to the plot and table (repeatable)")
     p.add_argument("--speedup", nargs=2, metavar=("FAST", "SLOW"), help="instead, the env steps each of two "
-                   "variants needs to reach 0.5 and 0.9, and their ratio (written to speedup.md)")
+                   "variants needs to reach 0.5 and the target, and their ratio (written to speedup.md)")
+    p.add_argument("--target", type=float, default=TARGET, help="the success level of the table's first "
+                   "column and the dotted line (default %(default)s)")
     p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
                    help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
     args = p.parse_args(argv)
+    if not 0 < args.target <= 1:
+        print(f"error: --target is a success rate in (0, 1], got {args.target}", file=sys.stderr)
+        return 2
     references = {}
     for ref in args.reference:
         label, _, level = ref.rpartition("=")
@@ -144,15 +149,15 @@ def main(argv=None) -> int:
         if missing:
             print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)
             return 2
-        text = speedup(variants, *args.speedup)
+        text = speedup(variants, *args.speedup, targets=(0.5, args.target))
         with open(os.path.join(args.folder, "speedup.md"), "w") as f:
             f.write(text + "\n")
         print(text)
         return 0
     png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
     plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)),
-         references)
-    text = summary(variants)
+         references, args.target)
+    text = summary(variants, args.target)
     with open(os.path.join(args.folder, md), "w") as f:
         f.write(text + "\n")
     print(text)

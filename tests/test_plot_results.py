@@ -52,3 +52,13 @@ def test_a_reference_level_is_drawn_and_a_malformed_one_refused(tmp_path):
     assert len(dashed) == 1 and list(dashed[0].get_ydata()) == [0.37, 0.37]
     assert plot_results.main([str(tmp_path / "g"), "--reference", "demonstrator"]) == 2
     assert plot_results.main([str(tmp_path / "g"), "--reference", "demonstrator=high"]) == 2
+
+
+def test_the_target_level_of_the_table_can_be_chosen_and_must_be_a_success_rate(tmp_path):
+    write_rising_run(tmp_path / "g" / "v")        # its 5-eval mean: 0.7 at 9,000 steps, 0.8 at 10,000
+    assert plot_results.main([str(tmp_path / "g"), "--target", "0.75"]) == 0
+    table = (tmp_path / "g" / "summary.md").read_text()
+    assert "env steps to 0.75" in table and "| v | 0 | 10,000 |" in table
+    assert plot_results.main([str(tmp_path / "g")]) == 0
+    assert "| v | 0 | not reached |" in (tmp_path / "g" / "summary.md").read_text()
+    assert plot_results.main([str(tmp_path / "g"), "--target", "80"]) == 2
