@@ -95,7 +95,12 @@ def play(path: str, given: dict) -> dict:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
     run.agent.load_state_dict(ckpt["agent"])
     episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
-    return summarise_episodes(episodes["success"], episodes["first_success"])
+    result = summarise_episodes(episodes["success"], episodes["first_success"])
+    stack = run.eval_envs[0].unwrapped
+    if hasattr(stack, "blocks_at_target"):     # a tower: which of its blocks end up in place
+        in_place = stack.blocks_at_target(episodes["final_achieved_goal"], episodes["goal"])
+        result["blocks_in_place"] = in_place.mean(0).tolist()
+    return result
 
 
 def cli(main_fn=None, argv=None) -> int:
@@ -119,6 +124,8 @@ def main(argv=None) -> int:
         result = play(args.play, given)
         print(f"test success {result['success']:.3f} over {result['episodes']} episodes, "
               f"median steps to success {result['median_steps_to_success']:.1f}")
+        if "blocks_in_place" in result:
+            print("blocks in place at the end, bottom first: " + " ".join(f"{f:.2f}" for f in result["blocks_in_place"]))
         return 0
     if args.resume:
         ckpt = checkpoint_for(args.resume, given)

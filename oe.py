@@ -630,13 +630,17 @@ def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, expl
 
 def play_test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
     """n test episodes of the deterministic policy (no noise, no resets): per episode, success at the
-    last step and the step at which the goal was first met (nan if never)."""
-    success, first = [], []
+    last step, the step at which the goal was first met (nan if never), and the achieved and desired
+    goals at the last step (to tell which blocks of a tower were in place)."""
+    success, first, achieved, desired = [], [], [], []
     while len(success) < n_episodes:
-        _, stats = rollout(envs, agent, dims, rng, explore=False)
+        ep, stats = rollout(envs, agent, dims, rng, explore=False)
         success.extend(stats["success"])
         first.extend(stats["first_success"])
-    return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes])}
+        achieved.extend(ep["ag"][:, -1])
+        desired.extend(ep["g"][:, -1])
+    return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes]),
+            "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
 
 
 def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:

@@ -129,3 +129,18 @@ def test_oe_knows_fetch_stack_by_short_names():
     assert oe.env_id("FetchStack5") == "FetchStack5-v0"
     env = oe.make_env(oe.Config(env="FetchStack3", reward="step", demos="none"))
     assert env.unwrapped.n_blocks == 3 and env.unwrapped.reward_type == "step"
+
+
+def test_play_reports_which_blocks_of_the_tower_end_up_in_place(tmp_path, capsys):
+    import cli
+    run_dir = str(tmp_path / "run")
+    assert cli.main(["--env", "FetchStack2", "--demos", "none", "--epochs", "1", "--cycles", "1",
+                     "--optim-steps", "1", "--hidden", "8", "--layers", "1", "--test-episodes", "2",
+                     "--no-progress", "--run-dir", run_dir]) == 0
+    result = cli.play(run_dir, {"test_episodes": 4})
+    assert result["episodes"] == 4 and len(result["blocks_in_place"]) == 2
+    assert all(0 <= f <= 1 for f in result["blocks_in_place"])
+    assert result["success"] <= min(result["blocks_in_place"])      # success = every block in place
+    capsys.readouterr()
+    assert cli.main(["--play", run_dir, "--test-episodes", "2"]) == 0
+    assert "blocks in place at the end, bottom first: " in capsys.readouterr().out
