@@ -149,7 +149,7 @@ def main(argv=None) -> int:
         if missing:
             print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)
             return 2
-        text = speedup(variants, *args.speedup, targets=(0.5, args.target))
+        text = speedup(variants, *args.speedup, targets=tuple(sorted({0.5, args.target})))
         with open(os.path.join(args.folder, "speedup.md"), "w") as f:
             f.write(text + "\n")
         print(text)
