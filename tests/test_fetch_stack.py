@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+import cli
 import demos
 import fetch_stack
 import oe
@@ -132,7 +133,6 @@ def test_oe_knows_fetch_stack_by_short_names():
 
 
 def test_play_reports_which_blocks_of_the_tower_end_up_in_place(tmp_path, capsys):
-    import cli
     run_dir = str(tmp_path / "run")
     assert cli.main(["--env", "FetchStack2", "--demos", "none", "--epochs", "1", "--cycles", "1",
                      "--optim-steps", "1", "--hidden", "8", "--layers", "1", "--test-episodes", "2",
