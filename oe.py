@@ -522,8 +522,7 @@ class Agent:
         a, r = torch.from_numpy(batch["u"]), torch.from_numpy(batch["r"])
         is_demo = torch.from_numpy(batch["is_demo"])
 
-        with torch.no_grad():
-            y = critic_target(r, self.critic_targ(x2, self.actor_targ(x2)), cfg.gamma, cfg.clip_return)
+        y = self.bellman_target(x2, r)
         l_q = critic_loss(self.critic(x, a), y)
         self.critic_opt.zero_grad(set_to_none=True)
         l_q.backward()
@@ -554,6 +553,11 @@ class Agent:
             stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=mask_q.float().mean().item(),
                          q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
         return stats
+
+    @torch.no_grad()
+    def bellman_target(self, x2: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        """The critic's regression target y = r + gamma * Q'(s', pi'(s')), from the target networks."""
+        return critic_target(r, self.critic_targ(x2, self.actor_targ(x2)), self.cfg.gamma, self.cfg.clip_return)
 
     def update_bc(self, batch: dict) -> dict:
         """Behaviour cloning alone, the paper's BC baseline: the actor minimises lambda2 * L_BC over

@@ -1,0 +1,115 @@
+"""What a trained run's critic makes of its data, and what its Q-filter keeps (Sections IV-B, IV-C).
+
+    python diagnose.py runs/stack2/oe-s0                  # a run dir (or its checkpoint.pt)
+    python diagnose.py runs/stack2/oe-s0 --bins 10 --batches 20
+
+reads the run's checkpoint (networks, replay buffer R, and its demonstrations R_D) and prints two
+markdown tables:
+
+1. The critic's squared Bellman error (Q(s, a) - y)^2 on minibatches drawn exactly as training draws
+   them, separately on the agent's rows (from R) and the demo rows (from R_D), by reward, and the
+   share of it carried by the worst 1% of rows: a large share says a few transitions the critic
+   cannot fit, not a target wrong everywhere.
+2. Along the demonstrations, in bins of their time steps and with each demo's own goal: the fraction
+   of demo actions the Q-filter keeps (Q(s, a_D) > Q(s, pi(s))), the mean margin Q(s, a_D) - Q(s, pi(s)),
+   and the mean BC error ||pi(s) - a_D||^2. It shows in which phase of the task the filter drops the
+   demonstrator's actions, and by how much the critic prefers the policy's own.
+
+Runs without demonstrations get table 1 on the agent's rows only; BC alone (no critic) is refused.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import torch
+
+import cli
+import oe
+
+WORST_FRACTION = 0.01        # the "worst 1% of rows" of table 1
+DIAGNOSIS_SEED = 0           # the minibatches of table 1 are the same on every call
+
+
+def restore(path: str) -> oe.Run:
+    """The run as it was when its checkpoint was written: networks, buffer, demonstrations."""
+    ckpt = cli.checkpoint_for(path, {})
+    cfg = oe.Config(**ckpt["config"])
+    if cfg.bc_only:
+        raise oe.UsageError(f"{path} is a BC-alone run: it has no critic to diagnose")
+    run = oe.Run(cfg)
+    run.load_state_dict(ckpt)
+    return run
+
+
+def bellman_errors(run: oe.Run, n_batches: int, rng: np.random.Generator) -> dict:
+    """Per row of n_batches training minibatches: squared Bellman error and reward, agent and demo rows apart."""
+    agent, rows = run.agent, {"agent rows (R)": [], "demo rows (R_D)": []}
+    for _ in range(n_batches):
+        b = oe.sample_minibatch(run.cfg, run.buffer, run.demo_buf, run.reward_fn, rng)
+        x, x2 = agent.inputs(b["o"], b["g"]), agent.inputs(b["o2"], b["g"])
+        with torch.no_grad():
+            q = agent.critic(x, torch.from_numpy(b["u"]))
+        err = (q - agent.bellman_target(x2, torch.from_numpy(b["r"]))).square().numpy()
+        for name, rows_of in zip(rows, (~b["is_demo"], b["is_demo"])):
+            rows[name].append(np.stack([err[rows_of], b["r"][rows_of]], 1))
+    return {name: np.concatenate(parts) for name, parts in rows.items() if sum(map(len, parts))}
+
+
+def bellman_table(errors: dict) -> str:
+    lines = ["| rows | n | mean (Q - y)^2 | at r = 0 | at r = -1 | share of the worst 1% |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for name, er in errors.items():
+        e, r = er[:, 0], er[:, 1]
+        worst = np.sort(e)[-max(1, int(len(e) * WORST_FRACTION)):]
+        by_r = [f"{e[r == v].mean():.4f}" if np.any(r == v) else "" for v in (0.0, -1.0)]
+        lines.append(f"| {name} | {len(e)} | {e.mean():.4f} | {by_r[0]} | {by_r[1]} | {worst.sum() / e.sum():.2f} |")
+    return "\n".join(lines)
+
+
+def qfilter_along_demos(run: oe.Run, n_bins: int) -> list[dict]:
+    """Per bin of demo time steps: Q-filter acceptance, margin Q(s,a_D) - Q(s,pi(s)) and BC error."""
+    demos, agent = run.demos, run.agent
+    E, T = demos.u.shape[:2]
+    x = agent.inputs(demos.o[:, :T].reshape(E * T, -1), demos.g.reshape(E * T, -1))
+    a = torch.from_numpy(np.asarray(demos.u, np.float32).reshape(E * T, -1))
+    with torch.no_grad():
+        pi = agent.actor(x)
+        q_demo, q_pi = agent.critic(x, a), agent.critic(x, pi)
+    keep = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(E, T)
+    margin = (q_demo - q_pi).numpy().reshape(E, T)
+    bc_err = (pi - a).square().sum(-1).numpy().reshape(E, T)
+    edges = np.linspace(0, T, n_bins + 1).round().astype(int)
+    return [{"steps": (int(lo), int(hi) - 1), "kept": keep[:, lo:hi].mean(), "margin": margin[:, lo:hi].mean(),
+             "bc_error": bc_err[:, lo:hi].mean()} for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+
+
+def qfilter_table(bins: list[dict]) -> str:
+    lines = ["| demo steps | Q-filter keeps | mean Q(s,a_D) - Q(s,pi(s)) | mean \\|\\|pi(s) - a_D\\|\\|^2 |",
+             "|---|---:|---:|---:|"]
+    lines += [f"| {b['steps'][0]}-{b['steps'][1]} | {b['kept']:.2f} | {b['margin']:+.3f} | {b['bc_error']:.4f} |"
+              for b in bins]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run", help="a run dir of oe.py, or its checkpoint.pt")
+    p.add_argument("--batches", type=int, default=20, help="training minibatches for table 1")
+    p.add_argument("--bins", type=int, default=10, help="bins of demo time steps for table 2")
+    args = p.parse_args(argv)
+    if args.batches < 1 or args.bins < 1:
+        raise oe.UsageError("--batches and --bins must be at least 1")
+    run = restore(args.run)
+    print(f"{args.run}: {run.cfg.method_name()} on {oe.env_id(run.cfg.env)}, epoch {run.epoch}, "
+          f"{run.env_steps} env steps\n")
+    print(bellman_table(bellman_errors(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))))
+    if run.demos is not None:
+        print()
+        print(qfilter_table(qfilter_along_demos(run, min(args.bins, run.demos.u.shape[1]))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli.cli(main))

@@ -1,0 +1,56 @@
+"""diagnose.py: it measures the critic's training loss itself, and profiles the Q-filter along the demos."""
+import copy
+import os
+
+import numpy as np
+import pytest
+
+import cli
+import demos
+import diagnose
+import oe
+
+TINY = ["--env", "FetchPickAndPlace", "--cycles", "1", "--optim-steps", "2", "--batch-size", "32", "--hidden",
+        "16", "--layers", "1", "--test-episodes", "2", "--epochs", "1", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("diagnose")
+    demo_file = str(root / "pick.npz")
+    demos.save(demo_file, *demos.record("FetchPickAndPlace-v4", 3, seed=5))
+    made = {}
+    with_demos = ["--demos", demo_file, "--n-demos", "3", "--demo-rows", "8"]
+    for name, flags in (("oe", with_demos), ("her", ["--demos", "none"]), ("bc", with_demos + ["--bc-only"])):
+        made[name] = str(root / name)
+        cli.main(TINY + flags + ["--run-dir", made[name]])
+    return made
+
+
+def test_table_1_is_the_critic_loss_that_training_minimises(runs):
+    run = diagnose.restore(runs["oe"])
+    errors = diagnose.bellman_errors(run, 1, np.random.default_rng(11))
+    assert [len(e) for e in errors.values()] == [32 - 8, 8]          # N - N_D agent rows, N_D demo rows
+    batch = oe.sample_minibatch(run.cfg, run.buffer, run.demo_buf, run.reward_fn, np.random.default_rng(11))
+    trained = copy.deepcopy(run.agent).update(batch)["critic_loss"]  # L_Q before the step
+    assert np.concatenate([e[:, 0] for e in errors.values()]).mean() == pytest.approx(trained, rel=1e-5)
+
+
+def test_table_2_covers_every_demo_step_once_with_fractions_and_nonnegative_errors(runs):
+    run = diagnose.restore(runs["oe"])
+    bins = diagnose.qfilter_along_demos(run, 4)
+    T = run.demos.u.shape[1]
+    steps = [b["steps"] for b in bins]
+    assert steps[0][0] == 0 and steps[-1][1] == T - 1 and len(steps) == 4
+    assert all(nxt[0] == prev[1] + 1 for prev, nxt in zip(steps, steps[1:]))     # no step twice, none left out
+    assert max(hi - lo for lo, hi in steps) - min(hi - lo for lo, hi in steps) <= 1
+    assert all(0.0 <= b["kept"] <= 1.0 and b["bc_error"] >= 0.0 for b in bins)
+
+
+def test_her_alone_gets_the_bellman_table_only_and_bc_alone_is_refused(runs, capsys):
+    assert diagnose.main([runs["her"], "--batches", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "agent rows (R)" in out and "demo rows" not in out and "Q-filter keeps" not in out
+    assert cli.cli(diagnose.main, [runs["bc"]]) == 2
+    assert "BC-alone run: it has no critic" in capsys.readouterr().err
+    assert cli.cli(diagnose.main, [os.path.join(runs["oe"], "missing")]) == 2
