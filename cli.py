@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import sys
 
@@ -103,6 +104,14 @@ def play(path: str, given: dict) -> dict:
     return result
 
 
+def success_text(summary: dict) -> str:
+    """'success 0.490 over 100 episodes, median steps to success 92.0' (summarise_episodes' figures);
+    the median is 'none' when no episode succeeded."""
+    median = summary["median_steps_to_success"]
+    steps = "none" if math.isnan(median) else f"{median:.1f}"
+    return f"success {summary['success']:.3f} over {summary['episodes']} episodes, median steps to success {steps}"
+
+
 def cli(main_fn=None, argv=None) -> int:
     """Run a command's main (oe.py's by default) with bad input reported as one line on stderr and
     exit status 2, never a traceback. demos.py and benchmark.py use it too."""
@@ -122,8 +131,7 @@ def main(argv=None) -> int:
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
     if args.play:
         result = play(args.play, given)
-        print(f"test success {result['success']:.3f} over {result['episodes']} episodes, "
-              f"median steps to success {result['median_steps_to_success']:.1f}")
+        print("test " + success_text(result))
         if "blocks_in_place" in result:
             print("blocks in place at the end, bottom first: " + " ".join(f"{f:.2f}" for f in result["blocks_in_place"]))
         return 0

@@ -441,8 +441,7 @@ def main(argv=None) -> int:
         env = oe.make_env(oe.Config(env=args.env, demos="none"))
         d = load(args.describe, oe.env_id(args.env), oe.env_dims(env))
         summary = oe.summarise_episodes(d.success, first_success_steps(d, oe.goal_reward_fn(env)))
-        print(f"{args.describe}: success {summary['success']:.3f} over {summary['episodes']} episodes, "
-              f"median steps to success {summary['median_steps_to_success']:.1f}")
+        print(f"{args.describe}: " + cli.success_text(summary))
         return 0
     if not args.out:
         raise oe.UsageError("--out FILE is required (or --describe FILE)")

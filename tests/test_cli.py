@@ -5,6 +5,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -82,6 +83,13 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
     r = run_cli("--play", str(d / "checkpoint.pt"))
     assert r.returncode == 0 and r.stdout.startswith("test success"), r.stderr
     assert "median steps to success" in r.stdout
+
+
+def test_when_no_episode_succeeds_the_median_steps_to_success_is_none_not_nan():
+    never = oe.summarise_episodes(np.zeros(4), np.full(4, np.nan))
+    assert cli.success_text(never) == "success 0.000 over 4 episodes, median steps to success none"
+    twice = oe.summarise_episodes(np.array([1.0, 0.0, 1.0, 0.0]), np.array([10, np.nan, 20, np.nan]))
+    assert cli.success_text(twice) == "success 0.500 over 4 episodes, median steps to success 15.0"
 
 
 def one_line_error(r, *words):
