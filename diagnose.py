@@ -58,12 +58,13 @@ def bellman_errors(run: oe.Run, n_batches: int, rng: np.random.Generator) -> dic
 
 
 def bellman_table(errors: dict) -> str:
-    lines = ["| rows | n | mean (Q - y)^2 | at r = 0 | at r = -1 | share of the worst 1% |",
+    lines = ["| rows | n | mean (Q - y)^2 | at r = 0 (goal met) | at r < 0 | share of the worst 1% |",
              "|---|---:|---:|---:|---:|---:|"]
     for name, er in errors.items():
         e, r = er[:, 0], er[:, 1]
         worst = np.sort(e)[-max(1, int(len(e) * WORST_FRACTION)):]
-        by_r = [f"{e[r == v].mean():.4f}" if np.any(r == v) else "" for v in (0.0, -1.0)]
+        # r < 0 rather than r = -1: the step reward of FetchStack is minus the blocks not yet placed
+        by_r = [f"{e[m].mean():.4f}" if np.any(m) else "" for m in (r == 0, r < 0)]
         lines.append(f"| {name} | {len(e)} | {e.mean():.4f} | {by_r[0]} | {by_r[1]} | {worst.sum() / e.sum():.2f} |")
     return "\n".join(lines)
 
