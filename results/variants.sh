@@ -1,4 +1,4 @@
-# Sourced by the results scripts: the oe.py flags of each method variant, in $flags.
+# Sourced by the results scripts. variant_flags VARIANT: the oe.py flags of a method variant, in $flags.
 variant_flags() {
   case $1 in
     oe) flags="" ;;
@@ -9,4 +9,16 @@ variant_flags() {
     bc-only) flags="--bc-only" ;;
     *) echo "unknown variant $1" >&2; exit 2 ;;
   esac
+}
+
+# run_variant GROUP "TASK FLAGS" VARIANT SEED...: one results/run.sh run per seed, the task's flags
+# (env, demos, budget) followed by the variant's.
+run_variant() {
+  [ $# -ge 4 ] || { echo "usage: $0 VARIANT SEED..." >&2; exit 2; }
+  local group=$1 task=$2 variant=$3 seed
+  shift 3
+  variant_flags "$variant"
+  for seed in "$@"; do
+    results/run.sh "$group" "$variant" "$seed" $task $flags
+  done
 }

@@ -9,10 +9,5 @@ set -eu
 demos=$(pwd)/demos/FetchPickAndPlace-v4-imperfect.npz
 [ -f "$demos" ] || python demos.py --env FetchPickAndPlace --episodes 100 --noise 0.1 --slowdown 1.5 \
   --detour 0.1 --success-rate 0.7 --out "$demos"
-variant=$1; shift
 . "$(dirname "$0")/../variants.sh"
-variant_flags "$variant"
-for seed in "$@"; do
-  results/run.sh imperfect "$variant" "$seed" --env FetchPickAndPlace --demos "$demos" $flags \
-    --epochs 100 --cycles 10 --test-episodes 50
-done
+run_variant imperfect "--env FetchPickAndPlace --demos $demos --epochs 100 --cycles 10 --test-episodes 50" "$@"

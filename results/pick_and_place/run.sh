@@ -4,10 +4,5 @@
 # 50 deterministic test episodes after every epoch. Usage: results/pick_and_place/run.sh VARIANT SEED...
 # (VARIANT: oe her no-bc no-qfilter no-resets bc-only)
 set -eu
-variant=$1; shift
 . "$(dirname "$0")/../variants.sh"
-variant_flags "$variant"
-for seed in "$@"; do
-  results/run.sh pick_and_place "$variant" "$seed" --env FetchPickAndPlace $flags \
-    --epochs 100 --cycles 10 --test-episodes 50
-done
+run_variant pick_and_place "--env FetchPickAndPlace --epochs 100 --cycles 10 --test-episodes 50" "$@"

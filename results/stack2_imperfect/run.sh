@@ -10,10 +10,5 @@ set -eu
 demos=$(pwd)/demos/FetchStack2-v0-imperfect.npz
 [ -f "$demos" ] || python demos.py --env FetchStack2 --episodes 100 --noise 0.1 --slowdown 1.1 --detour 0.1 \
   --success-rate 0.7 --out "$demos"
-variant=$1; shift
 . "$(dirname "$0")/../variants.sh"
-variant_flags "$variant"
-for seed in "$@"; do
-  results/run.sh stack2_imperfect "$variant" "$seed" --env FetchStack2 --demos "$demos" $flags \
-    --epochs 50 --cycles 50 --test-episodes 50
-done
+run_variant stack2_imperfect "--env FetchStack2 --demos $demos --epochs 50 --cycles 50 --test-episodes 50" "$@"

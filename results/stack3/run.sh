@@ -5,10 +5,5 @@
 # resume from their checkpoints when started again (results/run.sh).
 # Usage: results/stack3/run.sh VARIANT SEED...     (VARIANT: oe her no-bc no-qfilter no-resets)
 set -eu
-variant=$1; shift
 . "$(dirname "$0")/../variants.sh"
-variant_flags "$variant"
-for seed in "$@"; do
-  results/run.sh stack3 "$variant" "$seed" --env FetchStack3 --reward step $flags --epochs 50 --cycles 50 \
-    --test-episodes 50
-done
+run_variant stack3 "--env FetchStack3 --reward step --epochs 50 --cycles 50 --test-episodes 50" "$@"
