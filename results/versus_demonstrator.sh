@@ -7,15 +7,17 @@
 set -eu
 group=$1 env=$2 demos=$3
 out=results/$group/versus_demonstrator.md
+# From cli.success_text's sentence only: --play on FetchStack prints a second line (blocks in place).
+median_steps() { sed -nE 's/.*steps to success ([0-9.]+|none).*/\1/p'; }
 {
   echo "| policy | success (200 test episodes) | median steps to success |"
   echo "|---|---:|---:|"
   d=$(python demos.py --env "$env" --describe "$demos" 2>/dev/null)
-  echo "| demonstrator ($(basename "$demos")) | $(echo "$d" | sed -E 's/.*success ([0-9.]+) over ([0-9]+) episodes.*/\1 (its \2 episodes)/') | $(echo "$d" | sed -E 's/.*steps to success ([0-9.]+|none).*/\1/') |"
+  echo "| demonstrator ($(basename "$demos")) | $(echo "$d" | sed -nE 's/.*success ([0-9.]+) over ([0-9]+) episodes.*/\1 (its \2 episodes)/p') | $(echo "$d" | median_steps) |"
   for dir in runs/$group/*/; do
     [ -f "$dir/checkpoint.pt" ] || continue
     p=$(python oe.py --play "$dir" --test-episodes 200 2>/dev/null)
-    echo "| $(basename "$dir") | $(echo "$p" | sed -E 's/test success ([0-9.]+).*/\1/') | $(echo "$p" | sed -E 's/.*steps to success ([0-9.]+|none).*/\1/') |"
+    echo "| $(basename "$dir") | $(echo "$p" | sed -nE 's/.*success ([0-9.]+) over.*/\1/p') | $(echo "$p" | median_steps) |"
   done
 } > "$out"
 cat "$out"
