@@ -18,15 +18,16 @@ The file reads in the order of the paper:
      data-parallel plumbing (torchrun workers) is in distributed.py.
 
 Equations, in the paper's notation (s includes the goal g):
-  critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [-1/(1-gamma), 0];   L_Q = mean (Q(s,a) - y)^2
+  critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [r_min/(1-gamma), 0];  L_Q = mean (Q(s,a) - y)^2
   actor   lambda1 * grad J  -  lambda2 * grad L_BC,   J = E[Q(s, pi(s))]                   (Section IV-B)
           L_BC = sum_{i=1..N_D} || pi(s_i) - a_i ||^2 * 1[Q(s_i, a_i) > Q(s_i, pi(s_i))]    (IV-B, IV-C)
   resets  with probability reset_prob a training episode starts in a state s_i of a demonstration,
           with that demonstration's final achieved goal as its goal                          (IV-D)
 
 Deviations from the paper, and why:
-  - Target clipping to [-1/(1-gamma), 0] and an L2 penalty on the actor's actions, both from the HER
-    code: rewards are in {-1, 0}, so every true return lies in that interval.
+  - Target clipping to [r_min/(1-gamma), 0] and an L2 penalty on the actor's actions, both from the HER
+    code: rewards are in [r_min, 0], so every true return lies in that interval (r_min = -1 for the
+    sparse rewards, -N for FetchStack's step reward).
   - Observations and goals are normalised by running statistics and clipped (HER code).
   - L_BC is a sum over the N_D demo rows, as the paper writes it, and lambda2 = 1/N_D, so that in
     effect it is the mean over demo rows; lambda1 = 0.001 scales the RL term (OpenAI baselines).
@@ -125,11 +126,6 @@ class Config:
     progress: bool = F(True, "show a progress bar")
 
     @property
-    def clip_return(self) -> float:
-        """Returns of rewards in {-1, 0} lie in [-1/(1-gamma), 0]: the critic's target is clipped to it."""
-        return 1.0 / (1.0 - self.gamma)
-
-    @property
     def uses_demos(self) -> bool:
         """'auto' means: demonstrations where a scripted demonstrator exists for the env."""
         if self.demos == "auto":
@@ -213,6 +209,15 @@ def consistent_observations(env: gym.Env) -> gym.Env:
     if not u.block_gripper:
         u._step_callback = lambda: mujoco.mj_forward(u.model, u.data)
     return env
+
+
+SPARSE_MIN_REWARD = -1.0    # the Fetch tasks' and bit-flipping's rewards are in {-1, 0}
+
+
+def min_reward(env: gym.Env) -> float:
+    """r_min, the most negative reward of one step: FetchStack says it (-N with its step reward);
+    every other env here has sparse rewards in {-1, 0}."""
+    return float(getattr(env.unwrapped, "min_reward", SPARSE_MIN_REWARD))
 
 
 def env_dims(env: gym.Env) -> dict:
@@ -424,7 +429,7 @@ def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer
 
 
 def critic_target(r: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_return: float) -> torch.Tensor:
-    """y = r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0] (HER code; rewards are in {-1, 0})."""
+    """y = r + gamma * Q'(s', pi'(s')), clipped to [-clip_return, 0] (HER code), clip_return = -r_min/(1-gamma)."""
     return torch.clamp(r + gamma * q_next, -clip_return, 0.0)
 
 
@@ -464,8 +469,10 @@ def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Co
 
 
 class Agent:
-    def __init__(self, cfg: Config, dims: dict):
+    def __init__(self, cfg: Config, dims: dict, r_min: float = SPARSE_MIN_REWARD):
         self.cfg = cfg
+        # every true return lies in [r_min/(1-gamma), 0], so the critic's targets are clipped to it
+        self.clip_return = -r_min / (1.0 - cfg.gamma)
         n_in = dims["o"] + dims["g"]
         self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip)
         self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip)
@@ -557,7 +564,7 @@ class Agent:
     @torch.no_grad()
     def bellman_target(self, x2: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         """The critic's regression target y = r + gamma * Q'(s', pi'(s')), from the target networks."""
-        return critic_target(r, self.critic_targ(x2, self.actor_targ(x2)), self.cfg.gamma, self.cfg.clip_return)
+        return critic_target(r, self.critic_targ(x2, self.actor_targ(x2)), self.cfg.gamma, self.clip_return)
 
     def update_bc(self, batch: dict) -> dict:
         """Behaviour cloning alone, the paper's BC baseline: the actor minimises lambda2 * L_BC over
@@ -691,7 +698,7 @@ class Run:
             env.reset(seed=first_env_seed + i)      # seeds each env's own generator once
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
-        self.agent = Agent(cfg, self.dims)
+        self.agent = Agent(cfg, self.dims, min_reward(self.envs[0]))
         broadcast_parameters(self.agent.actor, self.agent.critic, self.agent.actor_targ, self.agent.critic_targ)
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None

@@ -132,6 +132,18 @@ def test_oe_knows_fetch_stack_by_short_names():
     assert env.unwrapped.n_blocks == 3 and env.unwrapped.reward_type == "step"
 
 
+@pytest.mark.parametrize("reward_type, r_min", [("sparse", -1.0), ("step", -3.0)])
+def test_the_critic_clips_its_targets_at_the_lowest_return_of_the_reward(reward_type, r_min):
+    # the step reward gives down to -N per step, so returns reach -N/(1-gamma): clipping them at the
+    # sparse reward's -1/(1-gamma) would give "no block placed" and "one placed" the same value
+    cfg = oe.Config(env="FetchStack3", reward=reward_type, demos="none").resolved()
+    env = oe.make_env(cfg)
+    r = env.unwrapped.compute_reward(np.zeros(9), np.ones(9), None)
+    assert r == oe.min_reward(env) == r_min
+    agent = oe.Agent(cfg, oe.env_dims(env), oe.min_reward(env))
+    assert agent.clip_return == pytest.approx(-r_min / (1 - cfg.gamma))
+
+
 def test_play_reports_which_blocks_of_the_tower_end_up_in_place(tmp_path, capsys):
     run_dir = str(tmp_path / "run")
     assert cli.main(["--env", "FetchStack2", "--demos", "none", "--epochs", "1", "--cycles", "1",
