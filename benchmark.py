@@ -151,7 +151,7 @@ def demo_mechanism_cost(run: oe.Run, seconds: float) -> list[tuple[str, float]]:
     Q-filter, BC loss) and without them (all rows from R, no BC), on equal networks."""
     cfg = run.cfg
     plain_cfg = dataclasses.replace(cfg, bc=False, qfilter=False)
-    plain = oe.Agent(plain_cfg, run.dims)
+    plain = oe.Agent(plain_cfg, run.dims, oe.min_reward(run.envs[0]))
     plain.load_state_dict(run.agent.state_dict())
 
     def with_demos():
