@@ -469,7 +469,7 @@ def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Co
 
 
 class Agent:
-    def __init__(self, cfg: Config, dims: dict, r_min: float = SPARSE_MIN_REWARD):
+    def __init__(self, cfg: Config, dims: dict, r_min: float):
         self.cfg = cfg
         # every true return lies in [r_min/(1-gamma), 0], so the critic's targets are clipped to it
         self.clip_return = -r_min / (1.0 - cfg.gamma)

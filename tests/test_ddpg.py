@@ -77,7 +77,7 @@ def test_acting_computes_the_torch_actor_on_its_current_parameters():
     through optimisation steps and checkpoint loads."""
     cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=2, batch_size=8).resolved()
     dims = {"o": 10, "g": 3, "u": 4, "T": 5}
-    agent, rng = oe.Agent(cfg, dims), np.random.default_rng(0)
+    agent, rng = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD), np.random.default_rng(0)
     o, g = rng.normal(size=(3, 10)).astype(np.float32) * 5, rng.normal(size=(3, 3)).astype(np.float32)
 
     def torch_actor():
@@ -97,6 +97,6 @@ def test_acting_computes_the_torch_actor_on_its_current_parameters():
         agent.update(batch)
     assert not np.allclose(agent.act(o, g, explore=False, rng=rng), before)
     check()
-    other = oe.Agent(cfg, dims)
+    other = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
     other.load_state_dict(agent.state_dict())
     np.testing.assert_allclose(other.act(o, g, explore=False, rng=rng), torch_actor(), atol=1e-6)

@@ -60,7 +60,7 @@ def agent_pair(**kw):
     cfg = oe.Config(env="FetchPickAndPlace", demos="given.npz", hidden=32, layers=2, demo_rows=16,
                     batch_size=64, **kw).resolved()
     torch.manual_seed(0)
-    agent = oe.Agent(cfg, {"o": 5, "g": 3, "u": 2, "T": 10})
+    agent = oe.Agent(cfg, {"o": 5, "g": 3, "u": 2, "T": 10}, oe.SPARSE_MIN_REWARD)
     return cfg, agent
 
 
@@ -154,7 +154,7 @@ def test_reset_to_demo_state_samples_a_demo_and_uses_its_final_achieved_goal(pic
 def test_evaluation_never_starts_from_a_demo_state(pick_file, pick_env):
     cfg = oe.Config(env="FetchPickAndPlace", demos=pick_file, hidden=8, layers=1).resolved()
     dims = dims_of(pick_env)
-    agent = oe.Agent(cfg, dims)
+    agent = oe.Agent(cfg, dims, oe.min_reward(pick_env))
     d = demos.load(pick_file, PICK, dims)
     _, stats = oe.rollout([pick_env], agent, dims, np.random.default_rng(0), explore=True, demos=d, reset_prob=1.0)
     assert stats["from_demo"].all()
@@ -206,7 +206,8 @@ def test_describe_prints_a_demo_files_success_and_steps_to_success(pick_file, ca
 def test_a_policys_steps_to_success_come_from_the_envs_own_success_flag(pick_env):
     cfg = oe.Config(env="FetchPickAndPlace", demos="none", hidden=8, layers=1).resolved()
     dims = dims_of(pick_env)
-    episodes = oe.play_test_episodes([pick_env], oe.Agent(cfg, dims), dims, 3, np.random.default_rng(0))
+    agent = oe.Agent(cfg, dims, oe.min_reward(pick_env))
+    episodes = oe.play_test_episodes([pick_env], agent, dims, 3, np.random.default_rng(0))
     met = ~np.isnan(episodes["first_success"])
     assert (episodes["success"][~met] == 0).all()      # never met: cannot have succeeded at the end
     summary = oe.summarise_episodes(np.array([1.0, 0.0, 1.0]), np.array([12.0, np.nan, 20.0]))
