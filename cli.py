@@ -11,12 +11,14 @@ import math
 import os
 import sys
 
+import torch
+
 from distributed import init_from_environment, world
-from oe import (CHECKPOINT, Config, Run, UsageError, env_id, load_checkpoint, play_test_episodes,
-                summarise_episodes, train)
+from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint,
+                play_test_episodes, summarise_episodes, train)
 
 
-RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads")
+RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,6 +49,9 @@ def config_from_args(given: dict) -> Config:
         raise UsageError(f"--reward must be sparse or step, got {cfg.reward!r}")
     if cfg.n_bits < 1:
         raise UsageError(f"--n-bits must be at least 1, got {cfg.n_bits}")
+    if cfg.precision not in ("fp32", "bf16", "auto"):
+        raise UsageError(f"--precision must be fp32, bf16 or auto, got {cfg.precision!r}")
+    check_device(cfg.device)
     if cfg.her_strategy not in ("final", "future"):
         raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
     for name in ("epochs", "cycles", "num_envs", "test_episodes", "her_k", "n_demos", "hidden", "layers"):
@@ -78,6 +83,15 @@ def config_from_args(given: dict) -> Config:
     return cfg
 
 
+def check_device(device: str):
+    if device not in ("cpu", "cuda", "auto"):
+        raise UsageError(f"--device must be cpu, cuda or auto, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda, but torch sees no CUDA device here (use --device cpu or auto)")
+    if device != "cpu" and torch.cuda.is_available() and world()[1] > 1:
+        raise UsageError("torchrun workers average gradients with gloo on the CPU; run them with --device cpu")
+
+
 def checkpoint_for(path: str, given: dict) -> dict:
     """The checkpoint at path (a file or a run dir), refused if --env names another env."""
     ckpt = load_checkpoint(path)
@@ -90,7 +104,9 @@ def play(path: str, given: dict) -> dict:
     """Test a saved policy: its success rate and the median step at which successful episodes first
     met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
     ckpt = checkpoint_for(path, given)
-    cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
+    check_device(given.get("device", "cpu"))
+    cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", device=given.get("device", "cpu"),
+                              **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})
     run = Run(cfg)
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
@@ -121,6 +137,9 @@ def cli(main_fn=None, argv=None) -> int:
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except TrainingFault as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted; continue with --resume", file=sys.stderr)
         return 130
@@ -145,6 +164,7 @@ def main(argv=None) -> int:
         # directory it was first started in
         run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."
         cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}, "run_dir": run_dir})
+        check_device(cfg.device)
         if world()[0] == 0:
             print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
         train(cfg, resume=ckpt)

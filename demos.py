@@ -24,9 +24,11 @@ they hold no simulator state, so resets to demo states are refused for them.
 from __future__ import annotations
 
 import argparse
+import codecs
 import dataclasses
 import json
 import os
+import pickle
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -39,6 +41,8 @@ import oe
 
 DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
 CACHE_DIR = "demos"
+ACTION_LIMIT = 1.0                # every env here acts in [-1, 1]^|A|, the range of the actor's tanh
+ACTION_TOLERANCE = 1e-3           # demo actions may overshoot that by float rounding, not by more
 STATE_KEYS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
 ARRAY_KEYS = ("obs", "achieved_goal", "desired_goal", "actions", "success")
 
@@ -343,13 +347,36 @@ def load(path: str, gid: str, dims: dict) -> Demos:
         data = _load_baselines(path)
     except Exception as e:
         raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
+    try:
+        return _checked(data, path, gid, dims)
+    except oe.UsageError:
+        raise
+    except Exception as e:      # whatever a damaged file gets past the checks still ends in one line
+        raise oe.UsageError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
+
+
+def _checked(data: dict, path: str, gid: str, dims: dict) -> Demos:
+    """The arrays of a demo file as Demos, once they fit the env: keys, shapes, numbers, action range."""
     missing = [k for k in ARRAY_KEYS + ("meta",) if k not in data]
     if missing:
         raise oe.UsageError(f"demo file {path} lacks {', '.join(repr(k) for k in missing)}")
-    meta = json.loads(str(data["meta"]))
+    try:
+        meta = json.loads(str(data["meta"]))
+        assert isinstance(meta, dict)
+    except (ValueError, AssertionError):
+        raise oe.UsageError(f"demo file {path}: its meta entry is not a JSON object") from None
+    for k in ARRAY_KEYS + tuple(k for k in STATE_KEYS if k in data):
+        if data[k].dtype.kind not in "biuf":
+            raise oe.UsageError(f"demo file {path}: {k} holds {data[k].dtype} values, not numbers")
+    if data["success"].ndim != 1:
+        raise oe.UsageError(f"demo file {path}: success has shape {data['success'].shape}, not (episodes,)")
     if meta.get("env_id", gid) != gid:
         raise oe.UsageError(f"demo file {path} was made on {meta['env_id']}, not {gid}")
     T, E = dims["T"], len(data["success"])
+    steps = data["actions"].shape[1] if data["actions"].ndim == 3 else None
+    if steps is not None and steps != T:
+        raise oe.UsageError(f"demo file {path}: its episodes have {steps} steps, {gid}'s horizon is {T}; "
+                            f"demonstrations must be whole episodes of the env they are used on")
     expected = {"obs": (E, T + 1, dims["o"]), "achieved_goal": (E, T + 1, dims["g"]),
                 "desired_goal": (E, T, dims["g"]), "actions": (E, T, dims["u"]), "success": (E,)}
     has_states = all(k in data for k in STATE_KEYS)
@@ -361,25 +388,80 @@ def load(path: str, gid: str, dims: dict) -> Demos:
                                 f"(episodes, steps, dims)")
         if data[k].dtype.kind == "f" and not np.isfinite(data[k]).all():
             raise oe.UsageError(f"demo file {path}: {k} contains NaN or infinite values")
+    outside = np.abs(data["actions"]) > ACTION_LIMIT + ACTION_TOLERANCE
+    if outside.any():
+        raise oe.UsageError(f"demo file {path}: {int(outside.any(-1).sum())} actions lie outside the action space "
+                            f"[-{ACTION_LIMIT:g}, {ACTION_LIMIT:g}] (largest |a| = {np.abs(data['actions']).max():.3g}); "
+                            f"the actor's tanh cannot reach them, so the BC loss could never fall")
     states = {k: data[k] for k in STATE_KEYS} if has_states else None
     return Demos(data["obs"].astype(np.float32), data["achieved_goal"].astype(np.float32),
                  data["desired_goal"].astype(np.float32), data["actions"].astype(np.float32),
                  data["success"].astype(bool), states, meta)
 
 
+# What a pickled numpy object array of plain values needs, and nothing more: numpy's array and scalar
+# reconstruction and dtypes (under numpy 2's and numpy 1's module names), and the bytes codec that
+# pickle protocol 2 uses for raw buffers. dict, list, tuple, str, numbers and bools need no global.
+SAFE_PICKLE_GLOBALS = {
+    **{(m, name): getattr(np._core.multiarray, name) for m in ("numpy._core.multiarray", "numpy.core.multiarray")
+       for name in ("_reconstruct", "scalar")},
+    ("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype,
+    **{(m, "dtype"): np.dtype for m in ("numpy._core.multiarray", "numpy.core.multiarray")},
+    ("_codecs", "encode"): codecs.encode,
+}
+
+
+class RefusedPickle(Exception):
+    """A pickle asked for a global that is not in SAFE_PICKLE_GLOBALS."""
+
+
+class SafeUnpickler(pickle.Unpickler):
+    """Unpickles numpy arrays of plain values; any other global (os.system, eval, a class) is
+    refused before it is looked up, so no code in the file can run."""
+
+    def find_class(self, module: str, name: str):
+        if (module, name) not in SAFE_PICKLE_GLOBALS:
+            raise RefusedPickle(f"{module}.{name}")
+        return SAFE_PICKLE_GLOBALS[module, name]
+
+
+def _read_npz_safely(path: str) -> dict:
+    """Every array of an .npz archive; object arrays are unpickled by SafeUnpickler only."""
+    arrays = {}
+    with zipfile.ZipFile(path) as archive:
+        for member in archive.namelist():
+            key = member[:-4] if member.endswith(".npy") else member
+            with archive.open(member) as fp:
+                version = np.lib.format.read_magic(fp)
+                read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0
+                shape, fortran, dtype = read_header(fp)
+                if not dtype.hasobject:
+                    fp.close()
+                    with archive.open(member) as fp2:
+                        arrays[key] = np.lib.format.read_array(fp2, allow_pickle=False)
+                    continue
+                array = SafeUnpickler(fp).load()
+            if not isinstance(array, np.ndarray) or array.shape != shape:
+                raise ValueError(f"{key} does not unpickle to an array of shape {shape}")
+            arrays[key] = array
+    return arrays
+
+
 def _load_baselines(path: str) -> dict:
     """OpenAI baselines HER demos: obs (E, T+1) of dicts, acs (E, T, |a|), info (E, T) of dicts.
-    These files are pickled object arrays; only open files you trust."""
+    These are pickled object arrays, read with SafeUnpickler: plain values only, never code."""
     try:
-        with np.load(path, allow_pickle=True) as f:
-            if not {"obs", "acs", "info"} <= set(f.files):
-                raise oe.UsageError(f"demo file {path} holds pickled objects but is not a baselines HER demo "
-                                    f"file (obs, acs, info)")
-            obs, acs, info = f["obs"], f["acs"], f["info"]
-    except oe.UsageError:
-        raise
+        f = _read_npz_safely(path)
+    except RefusedPickle as e:
+        raise oe.UsageError(f"demo file {path} holds a pickle that asks for {e}, which is not plain data; "
+                            f"refused (nothing in it was run)") from None
     except Exception as e:
-        raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
+        raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+    if not {"obs", "acs", "info"} <= set(f):
+        raise oe.UsageError(f"demo file {path} holds pickled objects but is not a baselines HER demo "
+                            f"file (obs, acs, info)")
+    obs, acs, info = f["obs"], f["acs"], f["info"]
     try:
         return {"obs": np.array([[s["observation"] for s in ep] for ep in obs], np.float32),
                 "achieved_goal": np.array([[s["achieved_goal"] for s in ep] for ep in obs], np.float32),
@@ -387,8 +469,9 @@ def _load_baselines(path: str) -> dict:
                 "actions": np.array(acs, np.float32),
                 "success": np.array([bool(np.asarray(ep[-1]["is_success"]).item()) for ep in info]),
                 "meta": np.array(json.dumps({"format": "openai-baselines-her"}))}
-    except (KeyError, TypeError, IndexError, ValueError) as e:
-        raise oe.UsageError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})") from None
+    except Exception as e:
+        raise oe.UsageError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})"
+                            .splitlines()[0]) from None
 
 
 def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:

@@ -123,6 +123,11 @@ class Config:
     # run
     run_dir: str = F("", "where logs and checkpoints go ('' : runs/<env>-<method>-s<seed>)")
     torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little from more, and runs share the cores)")
+    precision: str = F("fp32", "fp32, or bf16: the hidden layers' matmuls of the optimisation step in bfloat16 "
+                       "(weights, Adam, normaliser, targets, losses and output layers stay fp32); auto: bf16 "
+                       "where the CPU has native bf16 matmuls (AMX or AVX512-BF16), else fp32")
+    device: str = F("cpu", "torch device of the networks, optimisers and minibatches: cpu, cuda, or auto "
+                    "(cuda when available); acting always runs in numpy on the CPU")
     progress: bool = F(True, "show a progress bar")
 
     @property
@@ -132,6 +137,16 @@ class Config:
             import demos
             return demos.has_demonstrator(env_id(self.env))
         return self.demos != "none"
+
+    @property
+    def bf16(self) -> bool:
+        """Whether the optimisation step's hidden layers run in bfloat16 (resolving 'auto')."""
+        return self.precision == "bf16" or (self.precision == "auto" and native_bf16_matmuls())
+
+    @property
+    def torch_device(self) -> torch.device:
+        return torch.device("cuda" if self.device == "auto" and torch.cuda.is_available() else
+                            "cpu" if self.device == "auto" else self.device)
 
     @property
     def strategy(self) -> str:
@@ -160,8 +175,24 @@ class Config:
         return "oe" + "".join(f"-no{n}" for n in off)
 
 
+def native_bf16_matmuls() -> bool:
+    """True where the CPU multiplies bfloat16 matrices natively (Intel AMX-BF16 or AVX512-BF16, which
+    oneDNN uses): read from the CPU's flags, so elsewhere (most laptops) bf16 would only be emulated."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = f.read()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
 class UsageError(Exception):
     """Bad input from the user: reported as one line and a non-zero exit, never a traceback."""
+
+
+class TrainingFault(Exception):
+    """A run that cannot go on (a loss or parameter not finite, a checkpoint that cannot be written):
+    one line and a non-zero exit, the last good checkpoint left as it was."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -235,8 +266,18 @@ def mlp(n_in: int, n_out: int, hidden: int, layers: int) -> nn.Sequential:
     sizes = [n_in] + [hidden] * layers
     mods = []
     for a, b in zip(sizes[:-1], sizes[1:]):
-        mods += [nn.Linear(a, b), nn.ReLU()]
+        mods += [nn.Linear(a, b), nn.ReLU(inplace=True)]
     return nn.Sequential(*mods, nn.Linear(sizes[-1], n_out))
+
+
+def mlp_forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """net(x), its output layer always in fp32: under bf16 autocast (--precision bf16) only the hidden
+    layers run in bfloat16, whose 3 significant digits would blur returns near -50 or -N/(1-gamma)."""
+    *hidden, out = net
+    for layer in hidden:
+        x = layer(x)
+    with torch.autocast(x.device.type, enabled=False):
+        return out(x.float())
 
 
 class Actor(nn.Module):
@@ -244,8 +285,8 @@ class Actor(nn.Module):
         super().__init__()
         self.net = mlp(n_in, n_act, hidden, layers)
 
-    def forward(self, x):                       # x: (B, o + g) normalised
-        return torch.tanh(self.net(x))          # (B, |A|), the env's actions are in [-1, 1]
+    def forward(self, x):                          # x: (B, o + g) normalised
+        return torch.tanh(mlp_forward(self.net, x))     # (B, |A|), the env's actions are in [-1, 1]
 
 
 class Critic(nn.Module):
@@ -254,7 +295,7 @@ class Critic(nn.Module):
         self.net = mlp(n_in + n_act, 1, hidden, layers)
 
     def forward(self, x, a):                    # (B, o + g), (B, |A|) -> (B,)
-        return self.net(torch.cat([x, a], dim=-1)).squeeze(-1)
+        return mlp_forward(self.net, torch.cat([x, a], dim=-1)).squeeze(-1)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -268,8 +309,8 @@ class Normalizer:
     It keeps sums rather than means so that statistics from several workers add up exactly.
     """
 
-    def __init__(self, size: int, eps: float, clip: float):
-        self.eps, self.clip = eps, clip
+    def __init__(self, size: int, eps: float, clip: float, device: torch.device = torch.device("cpu")):
+        self.eps, self.clip, self.device = eps, clip, device
         self.sum = np.zeros(size, np.float64)
         self.sumsq = np.zeros(size, np.float64)
         self.count = 0
@@ -292,7 +333,7 @@ class Normalizer:
             self.mean = (self.sum / self.count).astype(np.float32)
             var = self.sumsq / self.count - np.square(self.sum / self.count)
             self.std = np.sqrt(np.maximum(self.eps ** 2, var)).astype(np.float32)
-        self._mean_t, self._std_t = torch.from_numpy(self.mean), torch.from_numpy(self.std)
+        self._mean_t, self._std_t = torch.from_numpy(self.mean).to(self.device), torch.from_numpy(self.std).to(self.device)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return torch.clamp((x - self._mean_t) / self._std_t, -self.clip, self.clip)
@@ -471,31 +512,41 @@ def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Co
 class Agent:
     def __init__(self, cfg: Config, dims: dict, r_min: float):
         self.cfg = cfg
+        self.device = device = cfg.torch_device
         # every true return lies in [r_min/(1-gamma), 0], so the critic's targets are clipped to it
         self.clip_return = -r_min / (1.0 - cfg.gamma)
         n_in = dims["o"] + dims["g"]
-        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip)
-        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip)
-        self.actor = Actor(n_in, dims["u"], cfg.hidden, cfg.layers)
-        self.critic = Critic(n_in, dims["u"], cfg.hidden, cfg.layers)
+        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip, device)
+        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip, device)
+        self.actor = Actor(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
+        self.critic = Critic(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
         self.actor_targ, self.critic_targ = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
         for p in [*self.actor_targ.parameters(), *self.critic_targ.parameters()]:
             p.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic)
-        self._acting_layers = self._numpy_views(self.actor)
+        # fused Adam: one kernel for all of a net's parameters instead of several ops per tensor
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
+        self.refresh_acting_weights()
 
-    @staticmethod
-    def _numpy_views(actor: Actor) -> list:
-        """(W^T, b) of each layer as numpy arrays sharing the parameters' memory, not copies: the
-        optimiser and load_state_dict update parameters in place, so the views are always current."""
-        return [(m.weight.detach().numpy().T, m.bias.detach().numpy()) for m in actor.net if isinstance(m, nn.Linear)]
+    def refresh_acting_weights(self):
+        """The actor's (W^T, b) per layer in numpy, for Agent.act. On the CPU they are views sharing the
+        parameters' memory (the optimiser and load_state_dict update in place, so they are always
+        current); on another device, a copy, refreshed after every optimisation phase."""
+        self._acting_layers = [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy())
+                               for m in self.actor.net if isinstance(m, nn.Linear)]
+
+    def autocast(self):
+        """The optimisation step's precision: bf16 autocast of the hidden layers' matmuls, or nothing."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
+
+    def tensor(self, x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x, device=self.device)
 
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
         """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised."""
         c = self.cfg.clip_obs
-        o = torch.as_tensor(np.clip(o, -c, c), dtype=torch.float32)
-        g = torch.as_tensor(np.clip(g, -c, c), dtype=torch.float32)
+        o = torch.as_tensor(np.clip(o, -c, c), dtype=torch.float32, device=self.device)
+        g = torch.as_tensor(np.clip(g, -c, c), dtype=torch.float32, device=self.device)
         return torch.cat([self.o_norm(o), self.g_norm(g)], dim=-1)
 
     def update_normalizer(self, transitions: dict):
@@ -523,30 +574,36 @@ class Agent:
         return u.astype(np.float32)
 
     def update(self, batch: dict) -> dict:
-        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC."""
+        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC.
+
+        Under --precision bf16 the forward and backward passes run in autocast: the hidden layers'
+        matmuls in bfloat16, everything else (output layers, y, the losses, Adam) in fp32."""
         cfg = self.cfg
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
-        a, r = torch.from_numpy(batch["u"]), torch.from_numpy(batch["r"])
-        is_demo = torch.from_numpy(batch["is_demo"])
+        a, r = self.tensor(batch["u"]), self.tensor(batch["r"])
+        # demo rows are the last N_D rows of the batch (sample_minibatch puts them there)
+        n = len(batch["is_demo"])
+        n_demo = int(batch["is_demo"].sum())
+        d = slice(n - n_demo, None)
 
         y = self.bellman_target(x2, r)
-        l_q = critic_loss(self.critic(x, a), y)
+        with self.autocast():
+            l_q = critic_loss(self.critic(x, a), y)
         self.critic_opt.zero_grad(set_to_none=True)
         l_q.backward()
         allreduce_grads(self.critic)
         self.critic_opt.step()
 
         self.critic.requires_grad_(False)       # the actor's loss moves the actor only
-        pi = self.actor(x)
-        q_pi = self.critic(x, pi)
-        # demo rows are the last N_D rows of the batch (sample_minibatch puts them there)
-        n_demo = int(is_demo.sum())
-        d = slice(len(is_demo) - n_demo, None)
-        with torch.no_grad():
-            q_demo = self.critic(x[d], a[d])    # Q(s_i, a_i), the demonstrator's action
-        mask_q = q_filter_mask(q_demo, q_pi[d].detach()) if cfg.qfilter else torch.ones_like(q_demo, dtype=torch.bool)
-        keep = torch.zeros_like(is_demo)
-        keep[d] = mask_q
+        with self.autocast():
+            pi = self.actor(x)
+            # Q(s, pi(s)) on every row and Q(s_i, a_i), the demonstrator's action, in one pass of the
+            # critic; no gradient reaches the critic or the demo actions, only pi
+            q_both = self.critic(torch.cat([x, x[d]]), torch.cat([pi, a[d]]))
+        q_pi, q_demo = q_both[:n], q_both[n:].detach()
+        mask_q = q_filter_mask(q_demo, q_pi[d].detach()) if cfg.qfilter else \
+            torch.ones_like(q_demo, dtype=torch.bool)
+        keep = torch.cat([torch.zeros(n - n_demo, dtype=torch.bool, device=self.device), mask_q])
         l_bc = bc_loss(pi, a, keep)
         l_pi = actor_loss(q_pi, pi, l_bc, cfg)
         self.actor_opt.zero_grad(set_to_none=True)
@@ -563,14 +620,19 @@ class Agent:
 
     @torch.no_grad()
     def bellman_target(self, x2: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-        """The critic's regression target y = r + gamma * Q'(s', pi'(s')), from the target networks."""
-        return critic_target(r, self.critic_targ(x2, self.actor_targ(x2)), self.cfg.gamma, self.clip_return)
+        """The critic's regression target y = r + gamma * Q'(s', pi'(s')), from the target networks
+        (their hidden layers in bf16 under --precision bf16; Q' and y in fp32)."""
+        with self.autocast():
+            q_next = self.critic_targ(x2, self.actor_targ(x2))
+        return critic_target(r, q_next, self.cfg.gamma, self.clip_return)
 
     def update_bc(self, batch: dict) -> dict:
         """Behaviour cloning alone, the paper's BC baseline: the actor minimises lambda2 * L_BC over
         demo rows only (every row kept); no critic, no reward."""
-        x, a = self.inputs(batch["o"], batch["g"]), torch.from_numpy(batch["u"])
-        l_bc = bc_loss(self.actor(x), a, torch.ones(len(a), dtype=torch.bool))
+        x, a = self.inputs(batch["o"], batch["g"]), self.tensor(batch["u"])
+        with self.autocast():
+            pi = self.actor(x)
+        l_bc = bc_loss(pi, a, torch.ones(len(a), dtype=torch.bool, device=self.device))
         loss = self.cfg.lambda2 * l_bc
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -592,7 +654,7 @@ class Agent:
     def load_state_dict(self, d: dict):
         for name, sd in d.items():
             getattr(self, name).load_state_dict(sd)
-        self._acting_layers = self._numpy_views(self.actor)     # in place already; rebuilt to be sure
+        self.refresh_acting_weights()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -678,6 +740,7 @@ LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_succes
 TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
 DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
 CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_FORMAT = 1            # bumped whenever state_dict's layout changes; other versions are refused
 RANK_SEED_STRIDE = 1_000_003     # worker r draws from seed + r * stride: distinct streams from one seed
 ENV_SEEDS_PER_RUN = 10_000       # env seeds of run seed s start at s * this (train envs, then test envs)
 
@@ -726,6 +789,7 @@ class Run:
                 for _ in range(cfg.optim_steps):
                     stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
                     self.optim_steps += 1
+                self.agent.refresh_acting_weights()
                 continue
             self.buffer.store(ep)
             # the normaliser sees the new episodes' transitions, relabelled as training will see them
@@ -736,6 +800,7 @@ class Run:
                 stats.append(self.agent.update(batch))
                 self.optim_steps += 1
             self.agent.update_targets()
+            self.agent.refresh_acting_weights()
         test_success = evaluate(self.eval_envs, self.agent, dims, cfg.test_episodes, self.rng)
         self.epoch += 1
         row = {"epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
@@ -759,7 +824,8 @@ class Run:
         """The shared state once, and every worker's own state (gathered to rank 0: with several
         workers every rank must call this together), so that a resume is exact for any worker count."""
         workers = gather_to_first(self.worker_state())
-        return {"config": dataclasses.asdict(self.cfg), "env_id": env_id(self.cfg.env), "dims": self.dims,
+        return {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(self.cfg), "env_id": env_id(self.cfg.env),
+                "dims": self.dims,
                 "epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
                 "history": self.history, "agent": self.agent.state_dict(), "workers": workers}
 
@@ -790,10 +856,34 @@ def _progress(it, desc: str, enabled: bool):
     return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
 
 
+def check_finite(run: Run, row: dict):
+    """Stop a diverged run before its checkpoint is written: every logged loss and Q, and every
+    parameter of the four networks, must be finite."""
+    cfg = run.cfg
+    logged = ("actor_loss", "bc_loss") if cfg.bc_only else \
+        ("critic_loss", "actor_loss", "q_pi") + (DEMO_FIELDS if cfg.uses_demos else ())
+    for key in logged:
+        if not math.isfinite(row[key]):
+            raise TrainingFault(f"epoch {row['epoch']}: {key} is {row[key]}; the run stopped, its last "
+                                f"checkpoint is that of epoch {row['epoch'] - 1}")
+    for name in ("actor", "critic", "actor_targ", "critic_targ"):
+        for pname, p in getattr(run.agent, name).named_parameters():
+            if not torch.isfinite(p).all():
+                raise TrainingFault(f"epoch {row['epoch']}: parameter {name}.{pname} is not finite; the run "
+                                    f"stopped, its last checkpoint is that of epoch {row['epoch'] - 1}")
+
+
 def save_checkpoint(state: dict, path: str):
-    """Atomic: written beside the target and renamed, so a kill never leaves half a checkpoint."""
+    """Atomic: written beside the target and renamed, so a kill or a failed write (disk full) never
+    leaves half a checkpoint, and the previous one stays loadable."""
     tmp = path + ".tmp"
-    torch.save(state, tmp)
+    try:
+        torch.save(state, tmp)
+    except Exception as e:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise TrainingFault(f"cannot write checkpoint {path} ({type(e).__name__}: {e}); the previous "
+                            f"checkpoint is unchanged".splitlines()[0]) from None
     os.replace(tmp, path)
 
 
@@ -803,9 +893,13 @@ def load_checkpoint(path: str) -> dict:
     if not os.path.isfile(path):
         raise UsageError(f"no checkpoint at {path}")
     try:
-        return torch.load(path, weights_only=True)
+        ckpt = torch.load(path, weights_only=True, map_location="cpu")   # any device's, onto any device
     except Exception as e:
         raise UsageError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+    version = ckpt.get("format", 1) if isinstance(ckpt, dict) else None    # format 1 was not yet stamped
+    if version != CHECKPOINT_FORMAT:
+        raise UsageError(f"checkpoint {path} has format {version!r}; this oe.py reads format {CHECKPOINT_FORMAT}")
+    return ckpt
 
 
 def write_logs(run: Run):
@@ -847,6 +941,7 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
             json.dump({**dataclasses.asdict(cfg), "workers": run.world}, f, indent=2)
     while run.epoch < cfg.epochs:
         row = run.train_epoch()
+        check_finite(run, row)
         state = run.state_dict()                    # every worker takes part: it gathers their buffers
         if writer:
             print(epoch_summary(row), flush=True)

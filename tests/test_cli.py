@@ -174,3 +174,66 @@ def test_a_full_1m_transition_fetch_buffer_checkpoints_in_about_136_mib(tmp_path
     mib = os.path.getsize(path) / 2 ** 20
     expected = 4 * buf.max_episodes * (51 * (25 + 3) + 50 * (3 + 4)) / 2 ** 20
     assert mib == pytest.approx(expected, rel=0.01) and 130 < mib < 140
+
+
+# -- training faults: a diverged run, a failed checkpoint write, a checkpoint of another format ---
+
+def test_a_loss_that_turns_nan_stops_the_run_naming_epoch_and_quantity_and_keeps_the_last_good_checkpoint(
+        tmp_path, monkeypatch, capsys):
+    d = str(tmp_path / "run")
+    cli.main(TINY + ["--epochs", "1", "--run-dir", d])
+    before = open(os.path.join(d, oe.CHECKPOINT), "rb").read()
+    real_update = oe.Agent.update
+
+    def diverging(self, batch):
+        stats = real_update(self, batch)
+        return {**stats, "critic_loss": float("nan")}
+    monkeypatch.setattr(oe.Agent, "update", diverging)
+    assert cli.cli(argv=["--resume", d, "--epochs", "3"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: epoch 2: critic_loss is nan") and err.count("\n") == 1
+    assert open(os.path.join(d, oe.CHECKPOINT), "rb").read() == before
+    assert oe.load_checkpoint(d)["epoch"] == 1
+
+
+def test_a_parameter_that_turns_inf_stops_the_run_naming_it(tmp_path, monkeypatch, capsys):
+    real_update = oe.Agent.update
+
+    def poisoning(self, batch):
+        stats = real_update(self, batch)
+        with torch.no_grad():
+            self.actor.net[0].weight[0, 0] = float("inf")
+        return {k: 0.0 for k in stats}           # losses that look fine: the parameter itself is checked
+    monkeypatch.setattr(oe.Agent, "update", poisoning)
+    assert cli.cli(argv=TINY + ["--epochs", "2", "--run-dir", str(tmp_path / "run")]) == 1
+    err = capsys.readouterr().err
+    assert "epoch 1: parameter actor.net.0.weight is not finite" in err and err.count("\n") == 1
+    assert not os.path.exists(tmp_path / "run" / oe.CHECKPOINT)
+
+
+def test_a_failed_checkpoint_write_leaves_the_previous_checkpoint_loadable(tmp_path, monkeypatch, capsys):
+    d = str(tmp_path / "run")
+    cli.main(TINY + ["--epochs", "1", "--run-dir", d])
+    real_save = torch.save
+
+    def disk_full(obj, f, *a, **kw):
+        with open(f, "wb") as out:
+            out.write(b"half a checkpoint")
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(torch, "save", disk_full)
+    assert cli.cli(argv=["--resume", d, "--epochs", "2"]) == 1
+    assert "No space left on device" in capsys.readouterr().err
+    monkeypatch.setattr(torch, "save", real_save)
+    assert oe.load_checkpoint(d)["epoch"] == 1
+    assert not os.path.exists(os.path.join(d, oe.CHECKPOINT + ".tmp"))
+
+
+def test_a_checkpoint_carries_its_format_and_an_unknown_format_is_refused_in_one_line(tmp_path):
+    d = str(tmp_path / "run")
+    cli.main(TINY + ["--epochs", "1", "--run-dir", d])
+    ckpt = oe.load_checkpoint(d)
+    assert ckpt["format"] == oe.CHECKPOINT_FORMAT
+    torch.save({**ckpt, "format": 99}, os.path.join(d, oe.CHECKPOINT))
+    out = run_cli("--play", d)
+    assert out.returncode == 2 and "has format 99; this oe.py reads format 1" in out.stderr
+    assert out.stderr.count("\n") == 1
