@@ -167,26 +167,82 @@ def demo_mechanism_cost(run: oe.Run, seconds: float) -> list[tuple[str, float]]:
             (f"    the same step without them: the demo mechanisms add {b / a - 1:.0%}", b)]
 
 
-def worker_scaling(argv: list[str], workers: int, epochs: int) -> str:
-    """Env steps per second of `workers` torchrun workers against one process, same flags, from the
-    runs' own logs (every worker's steps counted; the first epoch, which warms up, left out)."""
+def training_rate(argv: list[str], processes: int, epochs: int) -> float:
+    """Env steps per second of a short training run of `processes` torchrun workers (1: plain python),
+    from the run's own log: every worker's steps counted, the first epoch (warm-up) left out."""
     flags = argv + ["--epochs", str(epochs), "--no-progress", "--test-episodes", "2"]
+    with tempfile.TemporaryDirectory() as tmp:
+        launcher = [sys.executable] if processes == 1 else [sys.executable, "-m", "torch.distributed.run",
+                                                            "--standalone", f"--nproc_per_node={processes}"]
+        here = os.path.dirname(os.path.abspath(__file__))
+        r = subprocess.run(launcher + [os.path.join(here, "oe.py"), *flags, "--run-dir", tmp],
+                           capture_output=True, text=True)
+        if r.returncode:
+            raise oe.UsageError(f"the {processes}-process run failed: {r.stderr.strip().splitlines()[-1]}")
+        log = plot_results.read(os.path.join(tmp, "progress.csv"))
+    return (log["env_steps"][-1] - log["env_steps"][0]) / (log["wall_s"][-1] - log["wall_s"][0])
+
+
+def worker_scaling(argv: list[str], workers: int, epochs: int) -> str:
+    """Env steps per second of `workers` torchrun workers against one process, same flags."""
     lines = ["| processes | env steps/s (all workers) | speed-up |", "|---:|---:|---:|"]
     base = None
     for n in (1, workers):
-        with tempfile.TemporaryDirectory() as tmp:
-            launcher = [sys.executable] if n == 1 else [sys.executable, "-m", "torch.distributed.run", "--standalone",
-                                                        f"--nproc_per_node={n}"]
-            here = os.path.dirname(os.path.abspath(__file__))
-            r = subprocess.run(launcher + [os.path.join(here, "oe.py"), *flags, "--run-dir", tmp],
-                               capture_output=True, text=True)
-            if r.returncode:
-                raise oe.UsageError(f"the {n}-process run failed: {r.stderr.strip().splitlines()[-1]}")
-            log = plot_results.read(os.path.join(tmp, "progress.csv"))
-        value = (log["env_steps"][-1] - log["env_steps"][0]) / (log["wall_s"][-1] - log["wall_s"][0])
+        value = training_rate(argv, n, epochs)
         base = base or value
         lines.append(f"| {n} | {value:,.0f} | {value / base:.2f} |")
     return "\n".join(lines)
+
+
+PRECISIONS = ("fp32", "bf16")
+SPEED_ENVS = ("FetchPickAndPlace", "FetchStack2")
+
+
+def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads: int, envs=SPEED_ENVS,
+                demos: str = "auto") -> str:
+    """The speed issue's figures side by side, one machine, one run of this script:
+    (e) the paper's optimisation step (demo rows, Q-filter, BC) in each precision at batch 256 and
+        1024, beside a plain eager DDPG update of the same size in fp32 (and in bf16 autocast);
+    (d) training env steps/s of the paper's method on FetchPickAndPlace and FetchStack2, in each
+        precision, one process and `workers` torchrun workers."""
+    lines = ["(e) one optimisation step, FetchPickAndPlace's sizes, 3x256, 1 torch thread", "",
+             "| batch | plain fp32 eager | plain bf16 autocast | oe.py fp32 | oe.py bf16 | oe.py bf16 / plain fp32 |",
+             "|---:|---:|---:|---:|---:|---:|"]
+    n_demos = 100 if demos == "auto" else len(np.load(demos)["success"])
+    run = oe.Run(oe.Config(env="FetchPickAndPlace", demos=demos, n_demos=n_demos, run_dir="/tmp/oe-benchmark",
+                           progress=False, torch_threads=threads))
+    for _ in range(4):
+        ep, _ = oe.rollout(run.envs, run.agent, run.dims, run.rng, explore=True)
+        run.buffer.store(ep)
+    n_in, n_act = run.dims["o"] + run.dims["g"], run.dims["u"]
+    for batch_size in (256, 1024):
+        ms = {}
+        for precision in PRECISIONS:
+            cfg = dataclasses.replace(run.cfg, batch_size=batch_size, precision=precision)
+            agent = oe.Agent(cfg, run.dims, oe.min_reward(run.envs[0]))
+            agent.load_state_dict(run.agent.state_dict())
+            batch = oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, run.rng)
+            ms[f"oe {precision}"] = 1000 / rate(lambda a=agent, b=batch: a.update(b), 5, seconds)
+            plain = plain_ddpg_update(n_in, n_act, cfg.hidden, cfg.layers, batch_size)
+
+            def plain_step(p=plain, bf16=precision == "bf16"):
+                with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                    p()
+            ms[f"plain {precision}"] = 1000 / rate(plain_step, 5, seconds)
+        lines.append(f"| {batch_size} | {ms['plain fp32']:.1f} ms | {ms['plain bf16']:.1f} ms | {ms['oe fp32']:.1f} ms "
+                     f"| {ms['oe bf16']:.1f} ms | {ms['plain fp32'] / ms['oe bf16']:.2f}x |")
+    lines += ["", f"(d) training env steps/s, the paper's method, {cycles} cycles per epoch, {epochs} epochs (the "
+              f"first left out), 1 torch thread per process", "",
+              f"| env | precision | 1 process | {workers} workers | {workers} workers / 1 |", "|---|---|---:|---:|---:|"]
+    for env in envs:
+        for precision in PRECISIONS:
+            flags = ["--env", env, "--precision", precision, "--cycles", str(cycles), "--torch-threads", str(threads)]
+            one, many = training_rate(flags, 1, epochs), training_rate(flags, workers, epochs)
+            lines.append(f"| {env} | {precision} | {one:,.0f} | {many:,.0f} | {many / one:.2f}x |")
+    machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, native bf16 matmuls: "
+               f"{oe.native_bf16_matmuls()}, python {platform.python_version()}, torch {torch.__version__}, "
+               f"mujoco {mujoco.__version__}")
+    return "\n".join([machine, ""] + lines)
 
 
 def strip_benchmark_flags(argv: list[str]) -> list[str]:
@@ -259,7 +315,18 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, help="instead, compare the env steps/s of this many torchrun "
                    "workers with one process (short training runs with the other flags given)")
     p.add_argument("--scaling-epochs", type=int, default=4, help="epochs of each --workers run")
+    p.add_argument("--speed", action="store_true", help="instead, the precision table: one optimisation step "
+                   "per precision beside the plain fp32 update, and training env steps/s of FetchPickAndPlace "
+                   "and FetchStack2 in each precision, 1 process and 2 workers")
     args = p.parse_args(argv)
+    if args.speed:
+        cycles = getattr(args, "cycles", 10)
+        text = speed_table(args.seconds, 2, args.scaling_epochs, cycles, getattr(args, "torch_threads", 1))
+        print(text)
+        if args.out:
+            with open(args.out, "w") as f:
+                f.write(text + "\n")
+        return 0
     if args.workers:
         if args.workers < 2 or args.scaling_epochs < 3:
             raise oe.UsageError("--workers must be at least 2 and --scaling-epochs at least 3")

@@ -60,7 +60,8 @@ def config_from_args(given: dict) -> Config:
     if not 0.0 <= cfg.reset_prob <= 1.0:
         raise UsageError(f"--reset-prob must be in [0, 1], got {cfg.reset_prob}")
     if not cfg.uses_demos:
-        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows") if n in given]
+        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept")
+                      if n in given]
         if demo_flags:
             raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
     elif cfg.demo_rows >= cfg.resolved().batch_size:
@@ -68,6 +69,9 @@ def config_from_args(given: dict) -> Config:
                          f"({cfg.resolved().batch_size})")
     if "reset_prob" in given and not cfg.resets:
         raise UsageError("--reset-prob sets how often --resets happen, which --no-resets turns off")
+    if cfg.bc_mean_kept and not (cfg.bc and cfg.qfilter) or cfg.bc_mean_kept and cfg.bc_only:
+        raise UsageError("--bc-mean-kept averages the BC loss over the rows the Q-filter keeps; it needs --bc and "
+                         "--qfilter (and a critic: not --bc-only)")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
     if cfg.bc_only:

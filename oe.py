@@ -115,6 +115,9 @@ class Config:
     lambda2: float | None = F(None, "lambda2, weight of grad L_BC (None: 1/N_D, as in baselines)")
     bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
     qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
+    bc_mean_kept: bool = F(False, "beyond the paper: L_BC is the mean over the demo rows the Q-filter keeps, "
+                           "not the paper's sum with lambda2 = 1/N_D, so BC keeps its strength when the filter "
+                           "drops most rows (as some other ports do)")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
     bc_only: bool = F(False, "behaviour cloning alone, the paper's BC baseline: the actor regresses on the demo "
                       "actions; no critic, no reward, no relabelling, no Q-filter, no resets")
@@ -172,7 +175,7 @@ class Config:
         if not self.uses_demos:
             return "her" if self.her else "ddpg"
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
-        return "oe" + "".join(f"-no{n}" for n in off)
+        return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "")
 
 
 def native_bf16_matmuls() -> bool:
@@ -605,7 +608,8 @@ class Agent:
             torch.ones_like(q_demo, dtype=torch.bool)
         keep = torch.cat([torch.zeros(n - n_demo, dtype=torch.bool, device=self.device), mask_q])
         l_bc = bc_loss(pi, a, keep)
-        l_pi = actor_loss(q_pi, pi, l_bc, cfg)
+        # --bc-mean-kept: lambda2 * n_demo / kept = 1 / kept, the mean over the kept rows
+        l_pi = actor_loss(q_pi, pi, l_bc * n_demo / keep.sum().clamp(min=1) if cfg.bc_mean_kept else l_bc, cfg)
         self.actor_opt.zero_grad(set_to_none=True)
         l_pi.backward()
         allreduce_grads(self.actor)

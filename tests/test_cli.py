@@ -158,6 +158,8 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--bc-only", "--qfilter"], ["--bc-only", "--qfilter"]),
     (["--env", "FetchReach", "--reward", "step"], ["--reward", "FetchStack"]),
     (["--her-strategy", "past"], ["--her-strategy"]),
+    (["--no-qfilter", "--bc-mean-kept"], ["--bc-mean-kept", "--qfilter"]),
+    (["--env", "FetchReach", "--bc-mean-kept"], ["--bc-mean-kept", "demonstrations"]),
     (["--demos", "/nonexistent.npz", "--epochs", "1"], ["no demo file"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):

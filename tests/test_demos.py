@@ -334,3 +334,27 @@ def test_noisy_slow_and_roundabout_demonstrations_differ_from_the_clean_ones():
         assert meta["imperfections"] == {**vars(demos.Imperfections()), **{k: v for k, v in vars(imperfect).items()}}
     slow, _ = demos.record(PICK, 3, seed=5, keep_failures=True, imperfect=demos.Imperfections(slowdown=2.0))
     assert np.abs(slow["actions"][..., :3]).max() <= 0.5 + 1e-6
+
+
+def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keeps(monkeypatch):
+    """Beyond the paper (--bc-mean-kept): the actor's BC gradient is grad mean_{kept} ||pi - a||^2,
+    whatever fraction the filter keeps; the paper's form is lambda2 * grad sum_{kept}."""
+    batch = mixed_batch()
+    n_demo = int(batch["is_demo"].sum())
+    fixed = torch.zeros(n_demo, dtype=torch.bool)
+    fixed[:5] = True                                   # the filter keeps 5 of the 16 demo rows
+    monkeypatch.setattr(oe, "q_filter_mask", lambda q_demo, q_pi: fixed)
+    cfg, mean_kept = agent_pair(bc=True, qfilter=True, bc_mean_kept=True)
+    no_bc = copy.deepcopy(mean_kept)
+    no_bc.cfg = dataclasses_replace(cfg, bc=False, bc_mean_kept=False)
+    probe = copy.deepcopy(mean_kept)
+    mean_kept.update(batch)
+    no_bc.update(batch)
+    x = probe.inputs(batch["o"], batch["g"])
+    keep = torch.from_numpy(batch["is_demo"]).clone()
+    keep[keep.clone()] = fixed
+    l_mean = oe.bc_loss(probe.actor(x), torch.from_numpy(batch["u"]), keep) / 5
+    grad = torch.autograd.grad(l_mean, list(probe.actor.parameters()))
+    torch.testing.assert_close(actor_grads(mean_kept) - actor_grads(no_bc), torch.cat([g.flatten() for g in grad]),
+                               atol=1e-6, rtol=1e-4)
+    assert oe.Config(bc_mean_kept=True, demos="x.npz").method_name() == "oe-bcmeankept"
