@@ -7,13 +7,15 @@ reward once n grows past about 13; with HER it solves n = 50.
 A Gymnasium goal env, so that `oe.py` treats it exactly like the Fetch tasks: dict observation
 (`observation`, `achieved_goal`, `desired_goal`), a vectorised `compute_reward`, `is_success` in info.
 
-Continuous actions. DDPG acts in [-1, 1]^(n+1), and the action is mapped to one choice out of n+1:
-    i = argmax(a);  flip bit i if i < n, and flip nothing if i = n.
-The argmax turns the actor's continuous output into a discrete choice (one score per option, as a
-DQN has one Q-value per action). The extra "nothing" option is what makes a fixed horizon work:
-success is judged at the last step, as on the Fetch tasks, so an agent that reaches the goal early
-must be able to stay there instead of being forced to flip a bit away from it. It is still at most
-one flip per step, as in the HER paper, and the episode still has exactly n steps.
+Actions: one choice out of n+1, flip bit i for i < n, and flip nothing for i = n. The extra
+"nothing" option is what makes a fixed horizon work: success is judged at the last step, as on the
+Fetch tasks, so an agent that reaches the goal early must be able to stay there instead of being
+forced to flip a bit away from it. It is still at most one flip per step, as in the HER paper, and
+the episode still has exactly n steps.
+  discrete=True (the default): a Discrete(n+1) action, which oe.py learns with DQN, as the HER
+      paper did (one Q-value per action);
+  discrete=False: a continuous action in [-1, 1]^(n+1) mapped to the choice i = argmax(a), which
+      oe.py learns with DDPG (the actor's output scores the options).
 """
 import gymnasium as gym
 import numpy as np
@@ -27,14 +29,15 @@ class BitFlipEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, n_bits: int = 10):
+    def __init__(self, n_bits: int = 10, discrete: bool = True):
         if n_bits < 1:
             raise ValueError(f"n_bits must be at least 1, got {n_bits}")
-        self.n_bits = n_bits
+        self.n_bits, self.discrete = n_bits, discrete
         bits = spaces.Box(0.0, 1.0, shape=(n_bits,), dtype=np.float32)
         self.observation_space = spaces.Dict(
             {"observation": bits, "achieved_goal": bits, "desired_goal": bits})
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(n_bits + 1,), dtype=np.float32)
+        self.action_space = spaces.Discrete(n_bits + 1) if discrete else \
+            spaces.Box(-1.0, 1.0, shape=(n_bits + 1,), dtype=np.float32)
         self.state = np.zeros(n_bits, np.float32)
         self.goal = np.zeros(n_bits, np.float32)
 
@@ -53,7 +56,8 @@ class BitFlipEnv(gym.Env):
         return self._obs(), {}
 
     def step(self, action):
-        i = int(np.argmax(action))
+        # discrete: the choice itself (oe.py passes it as a 1-element float array); continuous: the argmax
+        i = int(np.asarray(action).reshape(-1)[0]) if self.discrete else int(np.argmax(action))
         if i < self.n_bits:
             self.state[i] = 1.0 - self.state[i]
         reward = float(self.compute_reward(self.state, self.goal))

@@ -6,7 +6,8 @@
     exercises.check("q_filter", my_mask)       # compares with oe.py on random inputs, says what is wrong
 
 The reference solutions are oe.py's own functions (`exercises.check(name, exercises.reference(name))`
-passes, and CI runs exactly that), so the checks cannot drift from the code they teach.
+passes, and CI runs exactly that), so the checks cannot drift from the code they teach. An answer
+with the wrong signature or shapes gets a one-line hint with the signature, never a traceback.
 """
 from __future__ import annotations
 
@@ -97,6 +98,21 @@ def _target_compare(mine, ref):
     _close(mine(r, q_next, 0.98), ref(r, q_next, 0.98), "targets",
            "y = r + gamma * Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0]: rewards are in {-1, 0}, so no "
            "return can be positive or below -1/(1-gamma).", atol=1e-4)
+
+
+# 3b. The DQN target (the discrete toy's learner) ------------------------------------------------
+
+def _dqn_target_reference(r, q_next, gamma):
+    return oe.dqn_target(torch.as_tensor(r), torch.as_tensor(q_next), gamma, 1.0 / (1.0 - gamma)).numpy()
+
+
+def _dqn_target_compare(mine, ref):
+    rng = np.random.default_rng(7)
+    r = -rng.integers(0, 2, 400).astype(np.float32)
+    q_next = rng.uniform(-70, 20, (400, 6)).astype(np.float32)
+    _close(mine(r, q_next, 0.98), ref(r, q_next, 0.98), "targets",
+           "y = r + gamma * max over a' of Q'(s', a') (the best next action, one value per row, q_next.max(-1)), "
+           "clipped to [-1/(1-gamma), 0].", atol=1e-4)
 
 
 # 4. The BC loss ------------------------------------------------------------------------------
@@ -195,6 +211,10 @@ EXERCISES = {
     "critic_target": Exercise(
         "The critic's target y = r + gamma Q'(s', pi'(s')), clipped to [-1/(1-gamma), 0].",
         "target(r: (n,), q_next: (n,), gamma: float) -> (n,)", _target_reference, _target_compare),
+    "dqn_target": Exercise(
+        "DQN's target for discrete actions (the HER paper's bit-flipping): y = r + gamma max_a' Q'(s', a'), "
+        "clipped to [-1/(1-gamma), 0]; q_next holds Q' of every action at s'.",
+        "target(r: (n,), q_next: (n, |A|), gamma: float) -> (n,)", _dqn_target_reference, _dqn_target_compare),
     "bc_loss": Exercise(
         "The behaviour-cloning loss L_BC = sum_i ||pi(s_i) - a_i||^2 over the kept rows (Section IV-B).",
         "bc(pi: (n, |A|), a: (n, |A|), keep: (n,) bool) -> float", _bc_reference, _bc_compare),
@@ -229,6 +249,10 @@ def check(name: str, answer: Callable) -> bool:
         ex.compare(answer, ex.reference)
     except AssertionError as e:
         print(f"✗ {name}: {e}")
+        return False
+    except Exception as e:      # a wrong signature or shape: the same one-line hint, never a traceback
+        print(f"✗ {name}: calling your answer failed ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+              f"write: {ex.signature}")
         return False
     print(f"✓ {name}: matches oe.py")
     return True

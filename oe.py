@@ -78,6 +78,8 @@ class Config:
     env: str = F("FetchPickAndPlace", "task: BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace, "
                  "FetchStack (2 blocks) or FetchStack1 ... FetchStack6")
     n_bits: int = F(10, "n, the number of bits of BitFlip (its horizon is n too)")
+    discrete_bitflip: bool = F(True, "BitFlip's action is one of n+1 choices, learnt by DQN as in the HER paper; "
+                               "--no-discrete-bitflip: a vector in [-1, 1]^(n+1) whose argmax chooses, learnt by DDPG")
     reward: str = F("sparse", "FetchStack's reward: sparse (0 when every block is placed, else -1) or step "
                     "(minus the number of blocks not placed)")
     seed: int = F(0, "one seed for python, numpy, torch, the envs and every sampler")
@@ -219,7 +221,7 @@ def make_env(cfg: Config) -> gym.Env:
     gid = env_id(cfg.env)
     if gid == "BitFlip-v0":
         import bitflip  # noqa: F401  (registers BitFlip-v0)
-        return gym.make(gid, n_bits=cfg.n_bits, max_episode_steps=cfg.n_bits)
+        return gym.make(gid, n_bits=cfg.n_bits, discrete=cfg.discrete_bitflip, max_episode_steps=cfg.n_bits)
     if gid.startswith("FetchStack"):
         import fetch_stack  # noqa: F401  (registers FetchStack1-v0 ... FetchStack6-v0)
         return gym.make(gid, reward_type=cfg.reward)
@@ -255,9 +257,13 @@ def min_reward(env: gym.Env) -> float:
 
 
 def env_dims(env: gym.Env) -> dict:
-    obs = env.observation_space
-    return dict(o=obs["observation"].shape[0], g=obs["desired_goal"].shape[0],
-                u=env.action_space.shape[0], T=env.spec.max_episode_steps)
+    """Sizes of o, g and the stored action u, and the horizon T; a discrete action is stored as its
+    index (u = 1) and the env's number of actions is n_actions (the DQN branch, DQNAgent)."""
+    obs, act = env.observation_space, env.action_space
+    dims = dict(o=obs["observation"].shape[0], g=obs["desired_goal"].shape[0], T=env.spec.max_episode_steps)
+    if isinstance(act, gym.spaces.Discrete):
+        return {**dims, "u": 1, "n_actions": int(act.n)}
+    return {**dims, "u": act.shape[0]}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -477,6 +483,12 @@ def critic_target(r: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_retu
     return torch.clamp(r + gamma * q_next, -clip_return, 0.0)
 
 
+def dqn_target(r: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_return: float) -> torch.Tensor:
+    """y = r + gamma * max_a' Q'(s', a'), clipped like critic_target: the DQN branch (discrete actions),
+    q_next (B, |A|) holding the target network's Q-value of every action at s'."""
+    return critic_target(r, q_next.max(-1).values, gamma, clip_return)
+
+
 def critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """L_Q = mean_i (Q(s_i, a_i) - y_i)^2, the DDPG critic's Bellman error."""
     return torch.mean(torch.square(q - y))
@@ -535,8 +547,9 @@ class Agent:
         """The actor's (W^T, b) per layer in numpy, for Agent.act. On the CPU they are views sharing the
         parameters' memory (the optimiser and load_state_dict update in place, so they are always
         current); on another device, a copy, refreshed after every optimisation phase."""
+        acting = self.actor.net if hasattr(self, "actor") else self.q
         self._acting_layers = [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy())
-                               for m in self.actor.net if isinstance(m, nn.Linear)]
+                               for m in acting if isinstance(m, nn.Linear)]
 
     def autocast(self):
         """The optimisation step's precision: bf16 autocast of the hidden layers' matmuls, or nothing."""
@@ -557,19 +570,22 @@ class Agent:
         self.o_norm.update(np.clip(transitions["o"], -c, c))
         self.g_norm.update(np.clip(transitions["g"], -c, c))
 
-    def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
-        """pi(s, g) for a batch of envs; with exploration (HER code): Gaussian noise of std
-        noise_eps, then with probability random_eps a uniform random action instead.
-
-        The actor's forward pass runs here in numpy on views of its own parameters: at a batch of a
-        few envs, torch's per-operation dispatch costs more than the arithmetic (about 3x; the
-        benchmark's row (c)), and acting happens at every env step. Same function, same weights."""
+    def acting_forward(self, o: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """The acting network's output (before the actor's tanh) for a batch of envs, in numpy on
+        views of its own parameters: at a batch of a few envs, torch's per-operation dispatch costs
+        more than the arithmetic (about 3x; the benchmark's row (c)), and acting happens at every
+        env step. Same function, same weights."""
         c = self.cfg.clip_obs
         x = np.concatenate([self.o_norm.numpy(np.clip(o, -c, c)), self.g_norm.numpy(np.clip(g, -c, c))], axis=-1)
         for w_t, b in self._acting_layers[:-1]:
             x = np.maximum(x @ w_t + b, 0.0)
         w_t, b = self._acting_layers[-1]
-        u = np.tanh(x @ w_t + b)
+        return x @ w_t + b
+
+    def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        """pi(s, g) for a batch of envs; with exploration (HER code): Gaussian noise of std
+        noise_eps, then with probability random_eps a uniform random action instead."""
+        u = np.tanh(self.acting_forward(o, g))
         if explore:
             u = np.clip(u + self.cfg.noise_eps * rng.standard_normal(u.shape), -1.0, 1.0)
             random = rng.random(u.shape[0]) < self.cfg.random_eps
@@ -647,18 +663,73 @@ class Agent:
     @torch.no_grad()
     def update_targets(self):
         """theta' <- polyak * theta' + (1 - polyak) * theta, once per cycle (HER code)."""
-        for net, targ in ((self.actor, self.actor_targ), (self.critic, self.critic_targ)):
+        for name in self.NETWORKS[:len(self.NETWORKS) // 2]:
+            net, targ = getattr(self, name), getattr(self, name + "_targ")
             for p, p_targ in zip(net.parameters(), targ.parameters()):
                 p_targ.mul_(self.cfg.polyak).add_(p, alpha=1.0 - self.cfg.polyak)
 
+    NETWORKS = ("actor", "critic", "actor_targ", "critic_targ")
+    OPTIMISERS = ("actor_opt", "critic_opt")
+
     def state_dict(self) -> dict:
-        return {name: getattr(self, name).state_dict() for name in
-                ("actor", "critic", "actor_targ", "critic_targ", "actor_opt", "critic_opt", "o_norm", "g_norm")}
+        return {name: getattr(self, name).state_dict() for name in self.NETWORKS + self.OPTIMISERS + ("o_norm", "g_norm")}
 
     def load_state_dict(self, d: dict):
         for name, sd in d.items():
             getattr(self, name).load_state_dict(sd)
         self.refresh_acting_weights()
+
+
+class DQNAgent(Agent):
+    """DQN with HER for a discrete action space, as the HER paper learnt bit-flipping: Q(s, g) has
+    one output per action, acting is greedy with probability random_eps of a uniform random action,
+    and the target is y = r + gamma * max_a' Q'(s', a'), clipped like DDPG's. Same normaliser, episode
+    buffer, relabelling, target networks and training loop; no actor, so no demonstrations."""
+
+    NETWORKS = ("q", "q_targ")
+    OPTIMISERS = ("q_opt",)
+
+    def __init__(self, cfg: Config, dims: dict, r_min: float):
+        self.cfg = cfg
+        self.device = device = cfg.torch_device
+        self.clip_return = -r_min / (1.0 - cfg.gamma)
+        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip, device)
+        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip, device)
+        self.q = mlp(dims["o"] + dims["g"], dims["n_actions"], cfg.hidden, cfg.layers).to(device)
+        self.q_targ = copy.deepcopy(self.q).requires_grad_(False)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
+        self.refresh_acting_weights()
+
+    def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        """argmax_a Q(s, g, a) per env, stored as the action's index; exploring, with probability
+        random_eps a uniform random action instead (epsilon-greedy)."""
+        q = self.acting_forward(o, g)
+        a = q.argmax(-1)
+        if explore:
+            random = rng.random(len(a)) < self.cfg.random_eps
+            a[random] = rng.integers(0, q.shape[1], int(random.sum()))
+        return a[:, None].astype(np.float32)
+
+    def update(self, batch: dict) -> dict:
+        """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a')."""
+        x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
+        a, r = self.tensor(batch["u"][:, 0]).long(), self.tensor(batch["r"])
+        with torch.no_grad(), self.autocast():
+            q_next = mlp_forward(self.q_targ, x2)
+        y = dqn_target(r, q_next, self.cfg.gamma, self.clip_return)
+        with self.autocast():
+            q = mlp_forward(self.q, x).gather(1, a[:, None]).squeeze(1)
+        l_q = critic_loss(q, y)
+        self.q_opt.zero_grad(set_to_none=True)
+        l_q.backward()
+        allreduce_grads(self.q)
+        self.q_opt.step()
+        return {"critic_loss": l_q.item(), "q_pi": q.mean().item()}
+
+
+def make_agent(cfg: Config, dims: dict, r_min: float) -> Agent:
+    """DDPG for continuous actions, DQN for discrete ones: chosen by the env's action space."""
+    return (DQNAgent if "n_actions" in dims else Agent)(cfg, dims, r_min)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -765,8 +836,8 @@ class Run:
             env.reset(seed=first_env_seed + i)      # seeds each env's own generator once
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
-        self.agent = Agent(cfg, self.dims, min_reward(self.envs[0]))
-        broadcast_parameters(self.agent.actor, self.agent.critic, self.agent.actor_targ, self.agent.critic_targ)
+        self.agent = make_agent(cfg, self.dims, min_reward(self.envs[0]))
+        broadcast_parameters(*(getattr(self.agent, name) for name in self.agent.NETWORKS))
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None
         if cfg.uses_demos:
@@ -810,6 +881,7 @@ class Run:
         row = {"epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
                "test_success": test_success, "train_success": float(np.mean(np.asarray(successes, np.float64))),
                "demo_reset_frac": float(np.mean(from_demo))}
+        self.logged = [key for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS if key in stats[0]]
         for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
             row[key] = float(np.mean([s[key] for s in stats])) if key in stats[0] else math.nan
         wall = time.time() - t0
@@ -863,14 +935,11 @@ def _progress(it, desc: str, enabled: bool):
 def check_finite(run: Run, row: dict):
     """Stop a diverged run before its checkpoint is written: every logged loss and Q, and every
     parameter of the four networks, must be finite."""
-    cfg = run.cfg
-    logged = ("actor_loss", "bc_loss") if cfg.bc_only else \
-        ("critic_loss", "actor_loss", "q_pi") + (DEMO_FIELDS if cfg.uses_demos else ())
-    for key in logged:
+    for key in run.logged:
         if not math.isfinite(row[key]):
             raise TrainingFault(f"epoch {row['epoch']}: {key} is {row[key]}; the run stopped, its last "
                                 f"checkpoint is that of epoch {row['epoch'] - 1}")
-    for name in ("actor", "critic", "actor_targ", "critic_targ"):
+    for name in run.agent.NETWORKS:
         for pname, p in getattr(run.agent, name).named_parameters():
             if not torch.isfinite(p).all():
                 raise TrainingFault(f"epoch {row['epoch']}: parameter {name}.{pname} is not finite; the run "

@@ -6,12 +6,23 @@ from gymnasium.utils.env_checker import check_env
 import bitflip  # noqa: F401
 
 
-def make(n):
-    return gym.make("BitFlip-v0", n_bits=n, max_episode_steps=n)
+def make(n, discrete=False):
+    return gym.make("BitFlip-v0", n_bits=n, discrete=discrete, max_episode_steps=n)
 
 
-def test_passes_gymnasium_check_env():
-    check_env(make(8).unwrapped, skip_render_check=True)
+def test_passes_gymnasium_check_env_with_discrete_and_with_continuous_actions():
+    check_env(make(8, discrete=True).unwrapped, skip_render_check=True)
+    check_env(make(8, discrete=False).unwrapped, skip_render_check=True)
+
+
+def test_a_discrete_action_flips_its_bit_and_action_n_flips_none():
+    env = make(5, discrete=True).unwrapped
+    assert env.action_space.n == 6
+    obs, _ = env.reset(seed=1)
+    obs2, *_ = env.step(3)
+    assert np.flatnonzero(obs2["observation"] != obs["observation"]).tolist() == [3]
+    obs3, *_ = env.step(np.array([5.0], np.float32))        # as oe.py passes it: the index in a 1-array
+    np.testing.assert_array_equal(obs3["observation"], obs2["observation"])
 
 
 def test_horizon_is_n_and_success_is_reported():

@@ -14,6 +14,7 @@ WRONG = {
     "final_relabel": (lambda ag, g, relabel: np.where(relabel[:, None], ag[-2], g), "LAST achieved goal"),
     "future_index": (lambda t, T, rng: t + rng.integers(0, T - t + 0 * t), "LATER"),
     "critic_target": (lambda r, q, gamma: r + gamma * q, "clipped"),
+    "dqn_target": (lambda r, q, gamma: np.clip(r + gamma * q.mean(-1), -50, 0), "max over a'"),
     "bc_loss": (lambda pi, a, keep: float((((pi - a) ** 2).sum(1) * keep).mean()), "a sum, not a mean"),
     "q_filter": (lambda qd, qp: qd >= qp, "ties"),
     "normalizer": (lambda batches, x, eps, clip: (x - np.concatenate(batches).mean(0)) /
@@ -40,3 +41,11 @@ def test_there_are_at_least_five_exercises_and_each_says_what_to_write(capsys):
     for name in exercises.EXERCISES:
         exercises.show(name)
         assert "write:" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", sorted(exercises.EXERCISES))
+def test_an_answer_with_the_wrong_signature_gets_a_one_line_hint_not_a_traceback(name, capsys):
+    assert not exercises.check(name, lambda r, q, g, c, extra: None)
+    out = capsys.readouterr().out
+    assert out.startswith(f"✗ {name}: calling your answer failed (TypeError") and "write:" in out
+    assert out.count("\n") == 1

@@ -4,15 +4,27 @@ import os
 
 import cli
 
-# DDPG + HER on 10 bits, 64x2 networks so that it runs in a couple of minutes on one core;
-# future relabelling (final does not solve n = 10 with DDPG in this budget, see README).
-BITFLIP = ["--env", "BitFlip", "--n-bits", "10", "--epochs", "16", "--hidden", "64", "--layers", "2",
-           "--her-strategy", "future", "--test-episodes", "20", "--seed", "0", "--no-progress"]
+# The HER paper's toy as it learnt it: DQN with HER `final` on 15 bits, where DQN alone never sees a
+# reward; a 256-unit hidden layer, 12 epochs of 1,500 env steps.
+BITFLIP15 = ["--env", "BitFlip", "--n-bits", "15", "--epochs", "12", "--hidden", "256", "--layers", "1",
+             "--her-strategy", "final", "--test-episodes", "20", "--seed", "0", "--no-progress"]
+# DDPG + HER on 10 bits (the continuous form of the toy), 64x2 networks so that it runs in a couple of
+# minutes on one core; future relabelling (final does not solve n = 10 with DDPG in this budget, see README).
+BITFLIP = ["--env", "BitFlip", "--no-discrete-bitflip", "--n-bits", "10", "--epochs", "16", "--hidden", "64",
+           "--layers", "2", "--her-strategy", "future", "--test-episodes", "20", "--seed", "0", "--no-progress"]
 
 
 def success_curve(run_dir):
     with open(os.path.join(run_dir, "progress.csv")) as f:
         return [float(r["test_success"]) for r in csv.DictReader(f)]
+
+
+def test_dqn_with_her_final_solves_15_bits_and_dqn_alone_does_not(tmp_path):
+    cli.main(BITFLIP15 + ["--run-dir", str(tmp_path / "her")])
+    cli.main(BITFLIP15 + ["--no-her", "--run-dir", str(tmp_path / "dqn")])
+    her, dqn = success_curve(tmp_path / "her"), success_curve(tmp_path / "dqn")
+    assert her[-1] >= 0.9, her
+    assert max(dqn) <= 0.1, dqn
 
 
 def test_her_solves_10_bit_flipping_and_ddpg_alone_does_not(tmp_path):
