@@ -14,7 +14,7 @@ import sys
 import torch
 
 from distributed import init_from_environment, world
-from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint,
+from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
                 play_test_episodes, summarise_episodes, train)
 
 
@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(flag, type=typ, **kw)
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run whose checkpoint is in RUN_DIR")
     p.add_argument("--play", metavar="CKPT", help="evaluate a checkpoint (file or run dir) and exit")
+    p.add_argument("--video", metavar="FILE", help="with --play: render --video-episodes test episodes to an .mp4 "
+                   "or .gif (border green on success, red on failure) instead of scoring")
+    p.add_argument("--video-episodes", type=int, default=3, help="episodes in the --video")
     return p
 
 
@@ -124,6 +127,24 @@ def play(path: str, given: dict) -> dict:
     return result
 
 
+def play_video(path: str, given: dict, video_path: str, episodes: int) -> list:
+    """Render `episodes` deterministic test episodes of a saved policy to video_path; their successes."""
+    import video
+    ckpt = checkpoint_for(path, given)
+    cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", device="cpu",
+                              **{k: v for k, v in given.items() if k == "seed"})
+    run = Run(cfg)
+    run.agent.load_state_dict(ckpt["agent"])
+    env = make_env(cfg, render_size=video.SIZE)
+
+    def policy(obs):
+        return run.agent.act(obs["observation"][None], obs["desired_goal"][None], False, run.rng)[0]
+    frames, successes = video.record_episodes(env, lambda: policy, episodes, seed=cfg.seed * 10_000 + 5_000,
+                                              progress=given.get("progress", True))
+    video.write(video_path, frames)
+    return successes
+
+
 def success_text(summary: dict) -> str:
     """'success 0.490 over 100 episodes, median steps to success 92.0' (summarise_episodes' figures);
     the median is 'none' when no episode succeeded."""
@@ -152,6 +173,20 @@ def cli(main_fn=None, argv=None) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
+    if args.video and not args.play:
+        raise UsageError("--video renders a saved policy: give it with --play RUN_DIR")
+    if args.play and args.video:
+        if os.path.splitext(args.video)[1].lower() not in (".mp4", ".gif"):
+            raise UsageError(f"--video writes .mp4 or .gif, not {args.video}")
+        if os.path.exists(args.video):
+            raise UsageError(f"{args.video} exists; choose another name (videos are never overwritten)")
+        if args.video_episodes < 1:
+            raise UsageError("--video-episodes must be at least 1")
+        import video
+        video.use_offscreen_gl()
+        successes = play_video(args.play, given, args.video, args.video_episodes)
+        print(f"video: {len(successes)} episodes, {sum(successes)} successful -> {args.video}")
+        return 0
     if args.play:
         result = play(args.play, given)
         print("test " + success_text(result))

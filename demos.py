@@ -502,6 +502,30 @@ def load_for_run(cfg: oe.Config, env, dims: dict) -> Demos:
     return demos.subset(slice(0, cfg.n_demos))
 
 
+def demonstrator_video(args) -> int:
+    """`--video FILE`: the scripted demonstrator (with the imperfections asked for) on video."""
+    import video
+    if os.path.splitext(args.video)[1].lower() not in (".mp4", ".gif"):
+        raise oe.UsageError(f"--video writes .mp4 or .gif, not {args.video}")
+    if os.path.exists(args.video) and not args.force:
+        raise oe.UsageError(f"{args.video} exists; pass --force to overwrite it")
+    gid = oe.env_id(args.env)
+    if gid not in DEMONSTRATORS:
+        raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
+    video.use_offscreen_gl()
+    env = oe.make_env(oe.Config(env=gid, demos="none"), render_size=video.SIZE)
+    imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
+    rng = np.random.default_rng(args.seed)
+
+    def new_policy():       # an ImperfectDemonstrator keeps its episode's detour and give-up step
+        return ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, env.spec.max_episode_steps) \
+            if imperfect.any() else DEMONSTRATORS[gid]
+    frames, successes = video.record_episodes(env, new_policy, args.episodes, args.seed)
+    video.write(args.video, frames)
+    print(f"{gid}: demonstrator video, {len(successes)} episodes, {sum(successes)} successful -> {args.video}")
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="Write scripted demonstrations to a file.")
     p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace, FetchPush or FetchStack1 ... 6")
@@ -517,6 +541,8 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the first episode's reset")
     p.add_argument("--out", help="the .npz file to write (never overwritten)")
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    p.add_argument("--video", metavar="FILE", help="instead, render --episodes episodes of the (imperfect) "
+                   "demonstrator to an .mp4 or .gif (border green on success, red on failure)")
     p.add_argument("--describe", metavar="FILE", help="instead, print a demo file's success rate and median "
                    "steps to success (for --env)")
     args = p.parse_args(argv)
@@ -526,8 +552,10 @@ def main(argv=None) -> int:
         summary = oe.summarise_episodes(d.success, first_success_steps(d, oe.goal_reward_fn(env)))
         print(f"{args.describe}: " + cli.success_text(summary))
         return 0
+    if args.video:
+        return demonstrator_video(args)
     if not args.out:
-        raise oe.UsageError("--out FILE is required (or --describe FILE)")
+        raise oe.UsageError("--out FILE is required (or --describe FILE or --video FILE)")
     if args.episodes < 1:
         raise oe.UsageError("--episodes must be at least 1")
     if os.path.exists(args.out) and not args.force:

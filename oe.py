@@ -217,18 +217,22 @@ def env_id(name: str) -> str:
     raise UsageError(f"unknown env {name!r}; choose one of {', '.join(ENV_IDS)}")
 
 
-def make_env(cfg: Config) -> gym.Env:
+def make_env(cfg: Config, render_size: int | None = None) -> gym.Env:
+    """The env of cfg; with render_size, rendering rgb_array frames of that width and height (videos)."""
     gid = env_id(cfg.env)
     if gid == "BitFlip-v0":
+        if render_size:
+            raise UsageError("BitFlip has no picture to render; --video needs a Fetch or FetchStack env")
         import bitflip  # noqa: F401  (registers BitFlip-v0)
         return gym.make(gid, n_bits=cfg.n_bits, discrete=cfg.discrete_bitflip, max_episode_steps=cfg.n_bits)
+    render = {"render_mode": "rgb_array", "width": render_size, "height": render_size} if render_size else {}
     if gid.startswith("FetchStack"):
         import fetch_stack  # noqa: F401  (registers FetchStack1-v0 ... FetchStack6-v0)
-        return gym.make(gid, reward_type=cfg.reward)
+        return gym.make(gid, reward_type=cfg.reward, **render)
     with contextlib.redirect_stderr(io.StringIO()):     # its import prints a notice about Adroit envs
         import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
-    return consistent_observations(gym.make(gid))
+    return consistent_observations(gym.make(gid, **render))
 
 
 def consistent_observations(env: gym.Env) -> gym.Env:
