@@ -8,7 +8,9 @@
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
 <folder>/summary.md (per variant and seed: env steps and wall time until the mean of 5 consecutive
-evaluations first reaches the target, 0.9 unless --target, the lowest success after that, and the final success).
+evaluations first reaches the target, 0.9 unless --target, the lowest success after that, and the final success;
+then per variant the final success's interquartile mean over seeds with a 95% bootstrap interval, and with
+--compare A B the difference A - B with its interval).
 """
 from __future__ import annotations
 
@@ -83,6 +85,55 @@ def summary(variants: dict, target: float = TARGET) -> str:
     return "\n".join(lines)
 
 
+BOOTSTRAP_REPS = 10_000      # resamples of the seeds for each interval
+CONFIDENCE = 0.95
+
+
+def iqm(x) -> float:
+    """Interquartile mean: the mean of the middle 50% of the values (rliable's aggregate; with fewer
+    than 4 seeds nothing is trimmed and it is the mean)."""
+    x = np.sort(np.asarray(x, float))
+    cut = int(0.25 * len(x))
+    return float(x[cut:len(x) - cut].mean())
+
+
+def bootstrap_ci(groups: list, stat=iqm, reps: int = BOOTSTRAP_REPS, confidence: float = CONFIDENCE,
+                 seed: int = 0) -> tuple[float, float, float]:
+    """(statistic, low, high): the percentile bootstrap interval of stat over seeds. With one group,
+    stat(values); with two, stat(a) - stat(b), each group resampled on its own (the stratified
+    bootstrap of rliable, one stratum per variant). Written here in numpy rather than taking rliable
+    and its dependencies for these few lines; with 2-3 seeds an interval is wide, and honest about it."""
+    rng = np.random.default_rng(seed)
+    groups = [np.asarray(g, float) for g in groups]
+
+    def value(gs):
+        return stat(gs[0]) - stat(gs[1]) if len(gs) == 2 else stat(gs[0])
+    resampled = np.array([value([g[rng.integers(0, len(g), len(g))] for g in groups]) for _ in range(reps)])
+    tail = 100 * (1 - confidence) / 2
+    return value(groups), float(np.percentile(resampled, tail)), float(np.percentile(resampled, 100 - tail))
+
+
+def final_success(runs: dict) -> list:
+    """Each seed's final success: the mean of its last WINDOW evaluations."""
+    return [float(r["test_success"][-WINDOW:].mean()) for r in runs.values()]
+
+
+def intervals(variants: dict, compare: tuple | None = None) -> str:
+    """Final success per variant as IQM over seeds with its bootstrap interval, and for `compare`
+    (A, B) the difference A - B with its interval: "A beats B" holds where the interval is above 0."""
+    pct = f"{CONFIDENCE:.0%}"
+    lines = [f"| variant | seeds | final success, IQM [{pct} bootstrap CI] |", "|---|---:|---:|"]
+    for name, runs in variants.items():
+        point, lo, hi = bootstrap_ci([final_success(runs)])
+        lines.append(f"| {name} | {len(runs)} | {point:.2f} [{lo:.2f}, {hi:.2f}] |")
+    if compare:
+        a, b = compare
+        point, lo, hi = bootstrap_ci([final_success(variants[a]), final_success(variants[b])])
+        lines += ["", f"{a} - {b}, final success: {point:+.2f} [{lo:+.2f}, {hi:+.2f}] ({pct} stratified bootstrap "
+                  f"over seeds, {BOOTSTRAP_REPS:,} resamples)"]
+    return "\n".join(lines)
+
+
 def steps_to(runs: dict, target: float) -> tuple[float, bool]:
     """Median over seeds of the env steps until the WINDOW-eval mean reaches target, and whether it is
     only a lower bound: a seed that never got there counts as the length of its run."""
@@ -116,6 +167,8 @@ def main(argv=None) -> int:
                    "variants needs to reach 0.5 and the target, and their ratio (written to speedup.md)")
     p.add_argument("--target", type=float, default=TARGET, help="the success level of the table's first "
                    "column and the dotted line (default %(default)s)")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="also the difference of final success A - B "
+                   "with its bootstrap interval over seeds")
     p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
                    help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
     args = p.parse_args(argv)
@@ -157,7 +210,11 @@ def main(argv=None) -> int:
     png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
     plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)),
          references, args.target)
-    text = summary(variants, args.target)
+    missing = [v for v in (args.compare or ()) if v not in variants]
+    if missing:
+        print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)
+        return 2
+    text = summary(variants, args.target) + "\n\n" + intervals(variants, args.compare)
     with open(os.path.join(args.folder, md), "w") as f:
         f.write(text + "\n")
     print(text)

@@ -62,3 +62,25 @@ def test_the_target_level_of_the_table_can_be_chosen_and_must_be_a_success_rate(
     assert plot_results.main([str(tmp_path / "g")]) == 0
     assert "| v | 0 | not reached |" in (tmp_path / "g" / "summary.md").read_text()
     assert plot_results.main([str(tmp_path / "g"), "--target", "80"]) == 2
+
+
+def test_a_bootstrap_interval_contains_the_centre_of_a_symmetric_case_and_shrinks_with_more_seeds():
+    rng = np.random.default_rng(0)
+    widths = []
+    for seeds in (5, 20, 80):
+        w = []
+        for _ in range(5):                 # averaged over draws: one small sample can be unusually tight
+            x = 0.5 + 0.1 * rng.standard_normal(seeds)
+            point, lo, hi = plot_results.bootstrap_ci([x], reps=1000)
+            assert lo <= np.median(x) <= hi and lo <= point <= hi
+            w.append(hi - lo)
+        widths.append(np.mean(w))
+    assert widths[0] > widths[1] > widths[2]
+
+
+def test_the_difference_of_two_variants_has_an_interval_above_zero_only_when_one_clearly_beats_the_other():
+    clear = plot_results.bootstrap_ci([[0.8, 0.82, 0.85, 0.79], [0.2, 0.25, 0.22, 0.18]], reps=2000)
+    assert clear[1] > 0
+    same = plot_results.bootstrap_ci([[0.5, 0.6, 0.4], [0.55, 0.45, 0.5]], reps=2000)
+    assert same[1] < 0 < same[2]
+    assert plot_results.iqm([0, 1, 1, 1, 1, 1, 1, 10]) == 1.0      # the outer quarters are trimmed
