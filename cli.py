@@ -7,15 +7,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import os
 import sys
 
 import torch
 
-from distributed import init_from_environment, world
+import demos
+from demo_file import DemoFileError
+from distributed import barrier, init_from_environment, world
 from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
-                play_test_episodes, summarise_episodes, train)
+                play_test_episodes, success_text, summarise_episodes, train)
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
@@ -145,21 +146,13 @@ def play_video(path: str, given: dict, video_path: str, episodes: int) -> list:
     return successes
 
 
-def success_text(summary: dict) -> str:
-    """'success 0.490 over 100 episodes, median steps to success 92.0' (summarise_episodes' figures);
-    the median is 'none' when no episode succeeded."""
-    median = summary["median_steps_to_success"]
-    steps = "none" if math.isnan(median) else f"{median:.1f}"
-    return f"success {summary['success']:.3f} over {summary['episodes']} episodes, median steps to success {steps}"
-
-
 def cli(main_fn=None, argv=None) -> int:
     """Run a command's main (oe.py's by default) with bad input reported as one line on stderr and
     exit status 2, never a traceback. demos.py and benchmark.py use it too."""
     init_from_environment()
     try:
         return (main_fn or main)(argv)
-    except UsageError as e:
+    except (UsageError, DemoFileError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except TrainingFault as e:
@@ -206,6 +199,8 @@ def main(argv=None) -> int:
         check_device(cfg.device)
         if world()[0] == 0:
             print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
+            demos.ensure_cached(cfg)
+        barrier()
         train(cfg, resume=ckpt)
         return 0
     cfg = config_from_args(given)
@@ -216,5 +211,7 @@ def main(argv=None) -> int:
     if rank == 0:
         print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"
               + (f", {workers} workers" if workers > 1 else ""), flush=True)
+        demos.ensure_cached(cfg)        # the scripted demos of --demos auto, made once by rank 0
+    barrier()
     train(cfg)
     return 0

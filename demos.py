@@ -1,4 +1,4 @@
-"""Scripted demonstrators for the Fetch tasks, and the demonstration files `oe.py` learns from.
+"""Scripted demonstrators for the Fetch tasks, and the command that records demonstration files.
 
 The paper's demonstrations came from people in virtual reality; here they come from scripted
 policies that read only the observation (never the simulator), as a person reads the scene.
@@ -6,45 +6,21 @@ policies that read only the observation (never the simulator), as a person reads
     python demos.py --env FetchPickAndPlace --episodes 100 --out demos/pick.npz
     python demos.py --env FetchPickAndPlace --describe demos/pick.npz    # success, steps to success
 
-File format (numpy .npz, every entry a plain array, loadable with allow_pickle=False):
-    obs            (E, T+1, |o|)  float32   observation["observation"] at t = 0..T
-    achieved_goal  (E, T+1, |g|)  float32
-    desired_goal   (E, T,   |g|)  float32   the goal in force at each step
-    actions        (E, T,   |a|)  float32
-    success        (E,)           bool      is_success at the last step
-    qpos           (E, T+1, nq)   float64   simulator state at every step, which resets need:
-    qvel           (E, T+1, nv)   float64     joint positions and velocities,
-    mocap_pos      (E, T+1, m, 3) float64     and the pose of the m mocap bodies
-    mocap_quat     (E, T+1, m, 4) float64     (the goal is desired_goal)
-    meta           ()             str       JSON: env_id, horizon, demonstrator, seed, attempts,
-                                            demonstrator success rate, package versions
-OpenAI baselines HER demo files (`obs`, `acs`, `info`: arrays of per-step dicts) are imported too;
-they hold no simulator state, so resets to demo states are refused for them.
+The file format, its checks and the safe import of OpenAI baselines' files are in demo_file.py.
 """
 from __future__ import annotations
 
 import argparse
-import codecs
 import dataclasses
-import json
 import os
-import pickle
 import sys
-import zipfile
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-import cli
 import oe
-
-DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
-CACHE_DIR = "demos"
-ACTION_LIMIT = 1.0                # every env here acts in [-1, 1]^|A|, the range of the actor's tanh
-ACTION_TOLERANCE = 1e-3           # demo actions may overshoot that by float rounding, not by more
-STATE_KEYS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
-ARRAY_KEYS = ("obs", "achieved_goal", "desired_goal", "actions", "success")
+from demo_file import ARRAY_KEYS, DEMO_SEED, STATE_KEYS, Demos, cache_path, load, save  # noqa: F401 (used by callers)
 
 # ----------------------------------------------------------------------------------------------
 # Scripted demonstrators. Observation layout of the Fetch tasks with an object (25 numbers):
@@ -167,10 +143,6 @@ DEMONSTRATORS = {"FetchPickAndPlace-v4": pick_and_place_policy, "FetchPush-v4": 
                  **{f"FetchStack{n}-v0": stack_policy for n in range(1, 7)}}
 
 
-def has_demonstrator(gid: str) -> bool:
-    return gid in DEMONSTRATORS
-
-
 @dataclass
 class Imperfections:
     """Ways to make a demonstrator worse on purpose, the cases the Q-filter is for (Section IV-C).
@@ -221,27 +193,6 @@ class ImperfectDemonstrator:
 
 
 # ----------------------------------------------------------------------------------------------
-# Simulator state: read at every demo step, written by resets to demo states (Section IV-D)
-# ----------------------------------------------------------------------------------------------
-
-
-def get_sim_state(env) -> dict:
-    d = env.unwrapped.data
-    return {"qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "mocap_pos": d.mocap_pos.copy(),
-            "mocap_quat": d.mocap_quat.copy()}
-
-
-def set_sim_state(env, state: dict, goal: np.ndarray) -> dict:
-    """Put the simulator in `state` with `goal` as the goal, and return the observation there."""
-    u = env.unwrapped
-    for k in STATE_KEYS:
-        getattr(u.data, k)[:] = state[k]
-    u.goal = np.array(goal, dtype=np.float64)
-    mujoco.mj_forward(u.model, u.data)
-    return u._get_obs()
-
-
-# ----------------------------------------------------------------------------------------------
 # Recording and files
 # ----------------------------------------------------------------------------------------------
 
@@ -264,7 +215,7 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
         for t in range(T + 1):
             ep["obs"].append(obs["observation"])
             ep["achieved_goal"].append(obs["achieved_goal"])
-            for k, v in get_sim_state(env).items():
+            for k, v in oe.get_sim_state(env).items():
                 ep[k].append(v)
             if t == T:
                 break
@@ -293,187 +244,6 @@ def _versions() -> dict:
             "gymnasium_robotics": gymnasium_robotics.__version__, "numpy": np.__version__}
 
 
-def save(path: str, arrays: dict, meta: dict):
-    """Atomic write: a tmp file renamed into place, so concurrent runs never see half a file."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.{os.getpid()}.tmp.npz"
-    np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
-    os.replace(tmp, path)
-
-
-@dataclass
-class Demos:
-    """Demonstration episodes in the replay buffer's layout, plus the simulator states for resets."""
-    o: np.ndarray            # (E, T+1, |o|)
-    ag: np.ndarray           # (E, T+1, |g|)
-    g: np.ndarray            # (E, T, |g|)
-    u: np.ndarray            # (E, T, |a|)
-    success: np.ndarray      # (E,)
-    states: dict | None      # STATE_KEYS -> (E, T+1, ...), None for baselines files
-    meta: dict
-
-    def shard(self, rank: int, world: int) -> "Demos":
-        """Worker `rank` of `world` keeps demonstrations rank, rank + world, ... (all of them in one process)."""
-        if world == 1:
-            return self
-        if len(self.u) < world:
-            raise oe.UsageError(f"{len(self.u)} demonstrations cannot be split across {world} workers")
-        return self.subset(slice(rank, None, world))
-
-    def subset(self, episodes) -> "Demos":
-        """The demonstrations selected by `episodes` (a slice or index array)."""
-        return Demos(self.o[episodes], self.ag[episodes], self.g[episodes], self.u[episodes], self.success[episodes],
-                     None if self.states is None else {k: v[episodes] for k, v in self.states.items()}, self.meta)
-
-    def state_at(self, episode: int, t: int) -> dict:
-        if self.states is None:
-            raise oe.UsageError("these demonstrations carry no simulator states, so resets to demo states "
-                                "are impossible; pass --no-resets")
-        return {k: v[episode, t] for k, v in self.states.items()}
-
-
-def load(path: str, gid: str, dims: dict) -> Demos:
-    """Read and check a demo file (ours or OpenAI baselines'); every problem is a one-line UsageError."""
-    if not os.path.isfile(path):
-        raise oe.UsageError(f"no demo file at {path}")
-    if not zipfile.is_zipfile(path):
-        raise oe.UsageError(f"cannot read demo file {path}: not an .npz archive")
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except ValueError as e:
-        if "allow_pickle" not in str(e):
-            raise oe.UsageError(f"cannot read demo file {path}: {e}") from None
-        data = _load_baselines(path)
-    except Exception as e:
-        raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
-    try:
-        return _checked(data, path, gid, dims)
-    except oe.UsageError:
-        raise
-    except Exception as e:      # whatever a damaged file gets past the checks still ends in one line
-        raise oe.UsageError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
-
-
-def _checked(data: dict, path: str, gid: str, dims: dict) -> Demos:
-    """The arrays of a demo file as Demos, once they fit the env: keys, shapes, numbers, action range."""
-    missing = [k for k in ARRAY_KEYS + ("meta",) if k not in data]
-    if missing:
-        raise oe.UsageError(f"demo file {path} lacks {', '.join(repr(k) for k in missing)}")
-    try:
-        meta = json.loads(str(data["meta"]))
-        assert isinstance(meta, dict)
-    except (ValueError, AssertionError):
-        raise oe.UsageError(f"demo file {path}: its meta entry is not a JSON object") from None
-    for k in ARRAY_KEYS + tuple(k for k in STATE_KEYS if k in data):
-        if data[k].dtype.kind not in "biuf":
-            raise oe.UsageError(f"demo file {path}: {k} holds {data[k].dtype} values, not numbers")
-    if data["success"].ndim != 1:
-        raise oe.UsageError(f"demo file {path}: success has shape {data['success'].shape}, not (episodes,)")
-    if meta.get("env_id", gid) != gid:
-        raise oe.UsageError(f"demo file {path} was made on {meta['env_id']}, not {gid}")
-    T, E = dims["T"], len(data["success"])
-    steps = data["actions"].shape[1] if data["actions"].ndim == 3 else None
-    if steps is not None and steps != T:
-        raise oe.UsageError(f"demo file {path}: its episodes have {steps} steps, {gid}'s horizon is {T}; "
-                            f"demonstrations must be whole episodes of the env they are used on")
-    expected = {"obs": (E, T + 1, dims["o"]), "achieved_goal": (E, T + 1, dims["g"]),
-                "desired_goal": (E, T, dims["g"]), "actions": (E, T, dims["u"]), "success": (E,)}
-    has_states = all(k in data for k in STATE_KEYS)
-    if has_states:
-        expected.update({k: (E, T + 1) + data[k].shape[2:] for k in STATE_KEYS})
-    for k, shape in expected.items():
-        if data[k].shape != shape:
-            raise oe.UsageError(f"demo file {path}: {k} has shape {data[k].shape}, {gid} needs {shape} "
-                                f"(episodes, steps, dims)")
-        if data[k].dtype.kind == "f" and not np.isfinite(data[k]).all():
-            raise oe.UsageError(f"demo file {path}: {k} contains NaN or infinite values")
-    outside = np.abs(data["actions"]) > ACTION_LIMIT + ACTION_TOLERANCE
-    if outside.any():
-        raise oe.UsageError(f"demo file {path}: {int(outside.any(-1).sum())} actions lie outside the action space "
-                            f"[-{ACTION_LIMIT:g}, {ACTION_LIMIT:g}] (largest |a| = {np.abs(data['actions']).max():.3g}); "
-                            f"the actor's tanh cannot reach them, so the BC loss could never fall")
-    states = {k: data[k] for k in STATE_KEYS} if has_states else None
-    return Demos(data["obs"].astype(np.float32), data["achieved_goal"].astype(np.float32),
-                 data["desired_goal"].astype(np.float32), data["actions"].astype(np.float32),
-                 data["success"].astype(bool), states, meta)
-
-
-# What a pickled numpy object array of plain values needs, and nothing more: numpy's array and scalar
-# reconstruction and dtypes (under numpy 2's and numpy 1's module names), and the bytes codec that
-# pickle protocol 2 uses for raw buffers. dict, list, tuple, str, numbers and bools need no global.
-SAFE_PICKLE_GLOBALS = {
-    **{(m, name): getattr(np._core.multiarray, name) for m in ("numpy._core.multiarray", "numpy.core.multiarray")
-       for name in ("_reconstruct", "scalar")},
-    ("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype,
-    **{(m, "dtype"): np.dtype for m in ("numpy._core.multiarray", "numpy.core.multiarray")},
-    ("_codecs", "encode"): codecs.encode,
-}
-
-
-class RefusedPickle(Exception):
-    """A pickle asked for a global that is not in SAFE_PICKLE_GLOBALS."""
-
-
-class SafeUnpickler(pickle.Unpickler):
-    """Unpickles numpy arrays of plain values; any other global (os.system, eval, a class) is
-    refused before it is looked up, so no code in the file can run."""
-
-    def find_class(self, module: str, name: str):
-        if (module, name) not in SAFE_PICKLE_GLOBALS:
-            raise RefusedPickle(f"{module}.{name}")
-        return SAFE_PICKLE_GLOBALS[module, name]
-
-
-def _read_npz_safely(path: str) -> dict:
-    """Every array of an .npz archive; object arrays are unpickled by SafeUnpickler only."""
-    arrays = {}
-    with zipfile.ZipFile(path) as archive:
-        for member in archive.namelist():
-            key = member[:-4] if member.endswith(".npy") else member
-            with archive.open(member) as fp:
-                version = np.lib.format.read_magic(fp)
-                read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
-                    np.lib.format.read_array_header_2_0
-                shape, fortran, dtype = read_header(fp)
-                if not dtype.hasobject:
-                    fp.close()
-                    with archive.open(member) as fp2:
-                        arrays[key] = np.lib.format.read_array(fp2, allow_pickle=False)
-                    continue
-                array = SafeUnpickler(fp).load()
-            if not isinstance(array, np.ndarray) or array.shape != shape:
-                raise ValueError(f"{key} does not unpickle to an array of shape {shape}")
-            arrays[key] = array
-    return arrays
-
-
-def _load_baselines(path: str) -> dict:
-    """OpenAI baselines HER demos: obs (E, T+1) of dicts, acs (E, T, |a|), info (E, T) of dicts.
-    These are pickled object arrays, read with SafeUnpickler: plain values only, never code."""
-    try:
-        f = _read_npz_safely(path)
-    except RefusedPickle as e:
-        raise oe.UsageError(f"demo file {path} holds a pickle that asks for {e}, which is not plain data; "
-                            f"refused (nothing in it was run)") from None
-    except Exception as e:
-        raise oe.UsageError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
-    if not {"obs", "acs", "info"} <= set(f):
-        raise oe.UsageError(f"demo file {path} holds pickled objects but is not a baselines HER demo "
-                            f"file (obs, acs, info)")
-    obs, acs, info = f["obs"], f["acs"], f["info"]
-    try:
-        return {"obs": np.array([[s["observation"] for s in ep] for ep in obs], np.float32),
-                "achieved_goal": np.array([[s["achieved_goal"] for s in ep] for ep in obs], np.float32),
-                "desired_goal": np.array([[s["desired_goal"] for s in ep[:-1]] for ep in obs], np.float32),
-                "actions": np.array(acs, np.float32),
-                "success": np.array([bool(np.asarray(ep[-1]["is_success"]).item()) for ep in info]),
-                "meta": np.array(json.dumps({"format": "openai-baselines-her"}))}
-    except Exception as e:
-        raise oe.UsageError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})"
-                            .splitlines()[0]) from None
-
-
 def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:
     """(E,) the step after which each demonstration first met its goal (nan if never): what
     `oe.py --play` measures of a policy, so that policy and demonstrator compare (Section VI)."""
@@ -481,25 +251,30 @@ def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:
     return np.where(met.any(axis=1), met.argmax(axis=1) + 1.0, np.nan)
 
 
-def cache_path(gid: str, episodes: int) -> str:
-    return os.path.join(CACHE_DIR, f"{gid}-{episodes}-seed{DEMO_SEED}.npz")
-
-
-def load_for_run(cfg: oe.Config, env, dims: dict) -> Demos:
-    """The demos of a run: cfg.demos, or for 'auto' the cached scripted demos (made on first use)."""
+def ensure_cached(cfg: oe.Config):
+    """Make the scripted demos that `--demos auto` reads (demo_file.cache_path) if they are not there yet."""
     gid = oe.env_id(cfg.env)
-    path = cfg.demos
-    if path == "auto":
-        path = cache_path(gid, cfg.n_demos)
-        if not os.path.isfile(path):
-            print(f"making {cfg.n_demos} scripted demonstrations for {gid} -> {path}", flush=True)
-            save(path, *record(gid, cfg.n_demos, DEMO_SEED))
-    demos = load(path, gid, dims)
-    if len(demos.u) < cfg.n_demos:
-        raise oe.UsageError(f"--n-demos {cfg.n_demos}, but {path} holds only {len(demos.u)} demonstrations")
-    if cfg.resets and demos.states is None:
-        demos.state_at(0, 0)            # raises the one-line refusal
-    return demos.subset(slice(0, cfg.n_demos))
+    path = cache_path(gid, cfg.n_demos)
+    if cfg.uses_demos and cfg.demos == "auto" and not os.path.isfile(path):
+        print(f"making {cfg.n_demos} scripted demonstrations for {gid} -> {path}", flush=True)
+        save(path, *record(gid, cfg.n_demos, DEMO_SEED))
+
+
+def stack_pictures(n_blocks: int, out_dir: str, seed: int = 0) -> list[str]:
+    """PNG pictures of a FetchStack reset and of the tower the scripted demonstrator builds from it."""
+    import gymnasium as gym
+    from PIL import Image
+    import fetch_stack  # noqa: F401  (registers FetchStack1-v0 ... FetchStack6-v0)
+    env = gym.make(f"FetchStack{n_blocks}-v0", render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    os.makedirs(out_dir, exist_ok=True)
+    paths = [os.path.join(out_dir, f"fetch_stack{n_blocks}_{name}.png") for name in ("reset", "tower")]
+    Image.fromarray(env.render()).save(paths[0])
+    for _ in range(env.spec.max_episode_steps):
+        obs, _, _, _, info = env.step(stack_policy(obs))
+    Image.fromarray(env.render()).save(paths[1])
+    env.close()
+    return paths
 
 
 def demonstrator_video(args) -> int:
@@ -543,6 +318,8 @@ def main(argv=None) -> int:
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     p.add_argument("--video", metavar="FILE", help="instead, render --episodes episodes of the (imperfect) "
                    "demonstrator to an .mp4 or .gif (border green on success, red on failure)")
+    p.add_argument("--pictures", metavar="DIR", help="instead, PNGs of a FetchStack reset and of the demonstrator's "
+                   "tower (seed 0 unless --seed)")
     p.add_argument("--describe", metavar="FILE", help="instead, print a demo file's success rate and median "
                    "steps to success (for --env)")
     args = p.parse_args(argv)
@@ -550,10 +327,18 @@ def main(argv=None) -> int:
         env = oe.make_env(oe.Config(env=args.env, demos="none"))
         d = load(args.describe, oe.env_id(args.env), oe.env_dims(env))
         summary = oe.summarise_episodes(d.success, first_success_steps(d, oe.goal_reward_fn(env)))
-        print(f"{args.describe}: " + cli.success_text(summary))
+        print(f"{args.describe}: " + oe.success_text(summary))
         return 0
     if args.video:
         return demonstrator_video(args)
+    if args.pictures:
+        import video
+        video.use_offscreen_gl()
+        blocks = int(oe.env_id(args.env)[len("FetchStack")]) if oe.env_id(args.env).startswith("FetchStack") else 0
+        if not blocks:
+            raise oe.UsageError("--pictures draws a FetchStack reset and tower: give --env FetchStack1 ... FetchStack6")
+        print("\n".join(stack_pictures(blocks, args.pictures, args.seed if args.seed != DEMO_SEED else 0)))
+        return 0
     if not args.out:
         raise oe.UsageError("--out FILE is required (or --describe FILE or --video FILE)")
     if args.episodes < 1:
@@ -573,4 +358,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    import cli   # the command-line wrapper: bad input as one line (cli imports this file, never the reverse)
     sys.exit(cli.cli(main))

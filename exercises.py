@@ -180,12 +180,13 @@ def _reset_reference(env, demos, rng):
 
 
 def _reset_compare(mine, ref):
+    import demo_file
     import demos as demos_module
     gid = "FetchPickAndPlace-v4"
     env = oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
     arrays, meta = demos_module.record(gid, 3, seed=11)
-    d = demos_module.Demos(arrays["obs"], arrays["achieved_goal"], arrays["desired_goal"], arrays["actions"],
-                           arrays["success"], {k: arrays[k] for k in demos_module.STATE_KEYS}, meta)
+    d = demo_file.Demos(arrays["obs"], arrays["achieved_goal"], arrays["desired_goal"], arrays["actions"],
+                        arrays["success"], {k: arrays[k] for k in demo_file.STATE_KEYS}, meta)
     for seed in range(5):
         env.reset(seed=seed)
         mine_obs = mine(env, d, np.random.default_rng(seed))
@@ -194,7 +195,7 @@ def _reset_compare(mine, ref):
         ref_obs = ref(env, d, np.random.default_rng(seed))
         _close(mine_obs["observation"], ref_obs["observation"], "observation after the reset",
                "Draw the demo with rng.integers(E) and then the step with rng.integers(T), set qpos, qvel and "
-               "the mocap pose of that state (demos.set_sim_state does it), and return the observation there.")
+               "the mocap pose of that state (oe.set_sim_state does it), and return the observation there.")
         _close(mine_goal, env.unwrapped.goal, "the episode's goal",
                "The goal becomes the demonstration's FINAL achieved goal, ag[episode, -1], not its original goal.")
 

@@ -255,30 +255,3 @@ for _n in range(1, MAX_BLOCKS + 1):
     if f"FetchStack{_n}-v0" not in gym.registry:
         gym.register(f"FetchStack{_n}-v0", entry_point=FetchStackEnv, kwargs={"n_blocks": _n},
                      max_episode_steps=STEPS_PER_BLOCK * _n)
-
-
-def render_pictures(n_blocks: int, out_dir: str, seed: int = 0) -> list[str]:
-    """PNG pictures of a reset and of the tower the scripted demonstrator builds from it."""
-    import demos
-    from PIL import Image
-    env = gym.make(f"FetchStack{n_blocks}-v0", render_mode="rgb_array")
-    obs, _ = env.reset(seed=seed)
-    os.makedirs(out_dir, exist_ok=True)
-    paths = [os.path.join(out_dir, f"fetch_stack{n_blocks}_{name}.png") for name in ("reset", "tower")]
-    Image.fromarray(env.render()).save(paths[0])
-    for _ in range(env.spec.max_episode_steps):
-        obs, _, _, _, info = env.step(demos.stack_policy(obs))
-    Image.fromarray(env.render()).save(paths[1])
-    env.close()
-    return paths
-
-
-if __name__ == "__main__":
-    import argparse
-    p = argparse.ArgumentParser(description="Render a FetchStack reset and a finished tower (MUJOCO_GL=egl "
-                                            "on a machine without a screen).")
-    p.add_argument("--blocks", type=int, default=3)
-    p.add_argument("--out", default="docs")
-    p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args()
-    print("\n".join(render_pictures(args.blocks, args.out, args.seed)))

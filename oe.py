@@ -60,6 +60,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+import demo_file
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 
 # ----------------------------------------------------------------------------------------------
@@ -139,8 +140,7 @@ class Config:
     def uses_demos(self) -> bool:
         """'auto' means: demonstrations where a scripted demonstrator exists for the env."""
         if self.demos == "auto":
-            import demos
-            return demos.has_demonstrator(env_id(self.env))
+            return env_id(self.env) in demo_file.SCRIPTED_DEMO_ENVS
         return self.demos != "none"
 
     @property
@@ -455,6 +455,25 @@ def goal_reward_fn(env: gym.Env):
 # ----------------------------------------------------------------------------------------------
 
 
+def demos_for_run(cfg: Config, dims: dict, rank: int = 0, world: int = 1):
+    """This worker's share of the run's demonstrations (demo_file.Demos): from cfg.demos, or for 'auto'
+    the cached scripted ones (`python oe.py` makes them on first use: demos.ensure_cached)."""
+    gid = env_id(cfg.env)
+    path = demo_file.cache_path(gid, cfg.n_demos) if cfg.demos == "auto" else cfg.demos
+    if cfg.demos == "auto" and not os.path.isfile(path):
+        raise UsageError(f"no cached scripted demos at {path}; `python oe.py` makes them on first use, as does "
+                         f"demos.ensure_cached(cfg)")
+    try:
+        demos = demo_file.load(path, gid, dims)
+        if len(demos.u) < cfg.n_demos:
+            raise UsageError(f"--n-demos {cfg.n_demos}, but {path} holds only {len(demos.u)} demonstrations")
+        if cfg.resets:
+            demos.state_at(0, 0)            # refuses files without simulator states, in one line
+        return demos.subset(slice(0, cfg.n_demos)).shard(rank, world)
+    except demo_file.DemoFileError as e:
+        raise UsageError(str(e)) from None
+
+
 def demo_buffer(demos, dims: dict) -> EpisodeBuffer:
     """R_D: the demonstrations, in the same format as the agent's buffer R and never overwritten."""
     buf = EpisodeBuffer(len(demos.u), dims)
@@ -741,13 +760,29 @@ def make_agent(cfg: Config, dims: dict, r_min: float) -> Agent:
 # ----------------------------------------------------------------------------------------------
 
 
+def get_sim_state(env: gym.Env) -> dict:
+    """The simulator state a demonstration records at every step: joints and mocap pose."""
+    d = env.unwrapped.data
+    return {k: getattr(d, k).copy() for k in demo_file.STATE_KEYS}
+
+
+def set_sim_state(env: gym.Env, state: dict, goal: np.ndarray) -> dict:
+    """Put the simulator in `state` with `goal` as the goal, and return the observation there."""
+    import mujoco
+    u = env.unwrapped
+    for k in demo_file.STATE_KEYS:
+        getattr(u.data, k)[:] = state[k]
+    u.goal = np.array(goal, dtype=np.float64)
+    mujoco.mj_forward(u.model, u.data)
+    return u._get_obs()
+
+
 def reset_to_demo_state(env: gym.Env, demos, rng: np.random.Generator) -> dict:
     """Section IV-D: sample a demonstration D = (s_0, a_0, ..., s_T), a state s_i of it, restart the
     simulator in s_i, and make D's final achieved goal the episode's goal. Returns the observation."""
-    import demos as demos_module
     d = int(rng.integers(len(demos.u)))
     i = int(rng.integers(demos.u.shape[1]))
-    return demos_module.set_sim_state(env, demos.state_at(d, i), goal=demos.ag[d, -1])
+    return set_sim_state(env, demos.state_at(d, i), goal=demos.ag[d, -1])
 
 
 def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, explore: bool,
@@ -793,6 +828,14 @@ def play_test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rn
         desired.extend(ep["g"][:, -1])
     return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes]),
             "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
+
+
+def success_text(summary: dict) -> str:
+    """'success 0.490 over 100 episodes, median steps to success 92.0' (summarise_episodes' figures);
+    the median is 'none' when no episode succeeded."""
+    median = summary["median_steps_to_success"]
+    steps = "none" if math.isnan(median) else f"{median:.1f}"
+    return f"success {summary['success']:.3f} over {summary['episodes']} episodes, median steps to success {steps}"
 
 
 def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
@@ -845,8 +888,7 @@ class Run:
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None
         if cfg.uses_demos:
-            import demos as demos_module
-            self.demos = demos_module.load_for_run(cfg, self.envs[0], self.dims).shard(self.rank, self.world)
+            self.demos = demos_for_run(cfg, self.dims, self.rank, self.world)
             self.demo_buf = demo_buffer(self.demos, self.dims)
             self.agent.update_normalizer(self.demo_buf.sample(
                 self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
@@ -1029,5 +1071,5 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
 
 
 if __name__ == "__main__":
-    import cli   # the command line (cli.py); it imports this file as the module `oe`, which demos.py shares
+    import cli   # the command line (cli.py); it imports this file as the module `oe`, as demos.py does
     sys.exit(cli.cli())

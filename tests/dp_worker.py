@@ -9,8 +9,8 @@ import oe  # noqa: E402
 
 out = sys.argv[1]
 torch.distributed.init_process_group("gloo")
-cfg = oe.Config(env="BitFlip", n_bits=4, demos="none", epochs=2, cycles=2, optim_steps=3, hidden=16, layers=1,
-                test_episodes=2, her_strategy="future", run_dir=os.path.join(out, "run"), progress=False)
+cfg = oe.Config(env="BitFlip", discrete_bitflip=False, n_bits=4, demos="none", epochs=2, cycles=2, optim_steps=3,
+                hidden=16, layers=1, test_episodes=2, her_strategy="future", run_dir=os.path.join(out, "run"), progress=False)
 run = oe.train(cfg)
 agent = run.agent
 torch.save({"params": {f"{name}.{k}": v for name in ("actor", "critic", "actor_targ", "critic_targ")

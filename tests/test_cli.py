@@ -13,8 +13,8 @@ import cli
 import oe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3", "--hidden", "16",
-        "--layers", "1", "--test-episodes", "4", "--no-progress", "--her-strategy", "future"]
+TINY = ["--env", "BitFlip", "--no-discrete-bitflip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3",
+        "--hidden", "16", "--layers", "1", "--test-episodes", "4", "--no-progress", "--her-strategy", "future"]
 
 
 def run_cli(*args, cwd=ROOT):
@@ -87,9 +87,9 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
 
 def test_when_no_episode_succeeds_the_median_steps_to_success_is_none_not_nan():
     never = oe.summarise_episodes(np.zeros(4), np.full(4, np.nan))
-    assert cli.success_text(never) == "success 0.000 over 4 episodes, median steps to success none"
+    assert oe.success_text(never) == "success 0.000 over 4 episodes, median steps to success none"
     twice = oe.summarise_episodes(np.array([1.0, 0.0, 1.0, 0.0]), np.array([10, np.nan, 20, np.nan]))
-    assert cli.success_text(twice) == "success 0.500 over 4 episodes, median steps to success 15.0"
+    assert oe.success_text(twice) == "success 0.500 over 4 episodes, median steps to success 15.0"
 
 
 def one_line_error(r, *words):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+import demo_file
 import demos
 import oe
 
@@ -66,7 +67,7 @@ def test_a_baselines_file_whose_pickle_runs_a_shell_command_is_refused_and_the_c
     marker = tmp_path / "pwned"
     evil = write_baselines(demos.load(pick_file, PICK, pick_dims), str(tmp_path / "evil.npz"),
                            extra=WritesAFile(marker))
-    with pytest.raises(oe.UsageError) as e:
+    with pytest.raises(demo_file.DemoFileError) as e:
         demos.load(evil, PICK, pick_dims)
     assert "posix.system" in str(e.value) or "os.system" in str(e.value)
     assert "\n" not in str(e.value)
@@ -91,7 +92,7 @@ def test_a_pickle_hidden_in_the_projects_own_layout_never_runs(pick_file, pick_d
     evil_obs = np.empty(2, object)
     evil_obs[0], evil_obs[1] = WritesAFile(marker), data["obs"][0]
     np.savez(tmp_path / "evil.npz", **{**data, "obs": evil_obs})
-    with pytest.raises(oe.UsageError, match="refused"):
+    with pytest.raises(demo_file.DemoFileError, match="refused"):
         demos.load(str(tmp_path / "evil.npz"), PICK, pick_dims)
     assert not marker.exists()
 
@@ -102,7 +103,7 @@ def test_every_global_but_numpys_array_reconstruction_is_refused_by_name(pick_fi
         def __reduce__(self):
             return (payload, ("1",))
     path = write_baselines(demos.load(pick_file, PICK, pick_dims), str(tmp_path / "p.npz"), extra=Calls())
-    with pytest.raises(oe.UsageError, match=f"asks for .*{payload.__name__}.*refused"):
+    with pytest.raises(demo_file.DemoFileError, match=f"asks for .*{payload.__name__}.*refused"):
         demos.load(path, PICK, pick_dims)
 
 
@@ -151,10 +152,10 @@ def rewrite(src, dst, **changes):
 
 def test_actions_outside_the_action_space_are_refused_but_float_rounding_is_not(pick_file, pick_dims, tmp_path):
     bad = rewrite(pick_file, tmp_path / "bad.npz", actions=lambda a: a * 5.0)
-    with pytest.raises(oe.UsageError, match=r"outside the action space \[-1, 1\]"):
+    with pytest.raises(demo_file.DemoFileError, match=r"outside the action space \[-1, 1\]"):
         demos.load(bad, PICK, pick_dims)
     rounding = rewrite(pick_file, tmp_path / "ok.npz",
-                       actions=lambda a: np.clip(a, -1, 1) * (1 + demos.ACTION_TOLERANCE / 2))
+                       actions=lambda a: np.clip(a, -1, 1) * (1 + demo_file.ACTION_TOLERANCE / 2))
     assert len(demos.load(rounding, PICK, pick_dims).u) == 2
 
 
@@ -167,14 +168,14 @@ def test_actions_outside_the_action_space_are_refused_but_float_rounding_is_not(
 ])
 def test_goals_and_observations_must_be_finite_numbers(pick_file, pick_dims, tmp_path, key, change, message):
     bad = rewrite(pick_file, tmp_path / "bad.npz", **{key: change})
-    with pytest.raises(oe.UsageError, match=message):
+    with pytest.raises(demo_file.DemoFileError, match=message):
         demos.load(bad, PICK, pick_dims)
 
 
 def test_episodes_of_another_length_than_the_envs_horizon_are_refused_naming_both(pick_file, pick_dims, tmp_path):
     bad = rewrite(pick_file, tmp_path / "short.npz", actions=lambda a: a[:, :40], obs=lambda o: o[:, :41],
                   achieved_goal=lambda g: g[:, :41], desired_goal=lambda g: g[:, :40])
-    with pytest.raises(oe.UsageError, match="episodes have 40 steps, FetchPickAndPlace-v4's horizon is 50"):
+    with pytest.raises(demo_file.DemoFileError, match="episodes have 40 steps, FetchPickAndPlace-v4's horizon is 50"):
         demos.load(bad, PICK, pick_dims)
 
 
@@ -188,7 +189,7 @@ def load_outcome(path, dims):
     try:
         demos.load(path, PICK, dims)
         return "ok"
-    except oe.UsageError as e:
+    except demo_file.DemoFileError as e:
         assert "\n" not in str(e) and str(e)
         return "error"
 
@@ -259,6 +260,6 @@ def test_a_demo_file_round_trips_for_any_number_of_episodes(pick_dims, tmp_path,
     d = demos.load(path, PICK, pick_dims)
     for k, v in (("o", "obs"), ("ag", "achieved_goal"), ("g", "desired_goal"), ("u", "actions"), ("success", "success")):
         np.testing.assert_array_equal(getattr(d, k), arrays[v])
-    for k in demos.STATE_KEYS:
+    for k in demo_file.STATE_KEYS:
         np.testing.assert_array_equal(d.states[k], arrays[k])
     assert d.meta == meta and json.loads(json.dumps(d.meta)) == meta

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import demo_file
 import demos
 import oe
 
@@ -135,7 +136,7 @@ def test_a_reset_to_a_demo_state_reproduces_that_demos_recorded_observation(pick
     d = demos.load(pick_file, PICK, dims_of(pick_env))
     pick_env.reset(seed=0)
     for episode, t in [(0, 0), (1, 17), (3, 49), (2, 50)]:
-        obs = demos.set_sim_state(pick_env, d.state_at(episode, t), goal=d.ag[episode, -1])
+        obs = oe.set_sim_state(pick_env, d.state_at(episode, t), goal=d.ag[episode, -1])
         np.testing.assert_allclose(obs["observation"], d.o[episode, t], atol=1e-5)
         np.testing.assert_allclose(obs["achieved_goal"], d.ag[episode, t], atol=1e-5)
         np.testing.assert_allclose(obs["desired_goal"], d.ag[episode, -1], atol=1e-6)
@@ -193,7 +194,7 @@ def test_a_demos_steps_to_success_are_where_the_env_first_reports_success(pick_f
     first = demos.first_success_steps(d, oe.goal_reward_fn(pick_env))
     for e in range(len(d.u)):
         pick_env.reset()
-        demos.set_sim_state(pick_env, d.state_at(e, 0), goal=d.g[e, 0])
+        oe.set_sim_state(pick_env, d.state_at(e, 0), goal=d.g[e, 0])
         reported = [pick_env.step(u)[4]["is_success"] for u in d.u[e]]
         assert first[e] == np.argmax(reported) + 1
 
@@ -237,16 +238,16 @@ def rewrite(src, dst, **changes):
 ])
 def test_a_bad_demo_file_gives_a_one_line_error_naming_the_problem(pick_file, pick_env, tmp_path, changes, message):
     bad = rewrite(pick_file, tmp_path / "bad.npz", **changes)
-    with pytest.raises(oe.UsageError) as e:
+    with pytest.raises(demo_file.DemoFileError) as e:
         demos.load(bad, PICK, dims_of(pick_env))
     assert message in str(e.value) and "\n" not in str(e.value)
 
 
 def test_a_missing_or_unreadable_demo_file_is_a_usage_error(tmp_path, pick_env):
-    with pytest.raises(oe.UsageError, match="no demo file"):
+    with pytest.raises(demo_file.DemoFileError, match="no demo file"):
         demos.load(str(tmp_path / "nope.npz"), PICK, dims_of(pick_env))
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(oe.UsageError, match="cannot read"):
+    with pytest.raises(demo_file.DemoFileError, match="cannot read"):
         demos.load(str(tmp_path / "junk.npz"), PICK, dims_of(pick_env))
 
 
@@ -268,9 +269,9 @@ def test_openai_baselines_demo_files_are_imported_but_refuse_resets(pick_file, p
     assert imported.success.all() and imported.states is None
     cfg = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E)
     with pytest.raises(oe.UsageError, match="no simulator states.*--no-resets"):
-        demos.load_for_run(cfg, pick_env, dims_of(pick_env))
+        oe.demos_for_run(cfg, dims_of(pick_env))
     cfg_no_resets = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E, resets=False)
-    assert len(demos.load_for_run(cfg_no_resets, pick_env, dims_of(pick_env)).u) == E
+    assert len(oe.demos_for_run(cfg_no_resets, dims_of(pick_env)).u) == E
 
 
 # -- behaviour cloning alone (the paper's BC baseline) -----------------------------------------

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 import exercises
+import oe
 
 
 @pytest.mark.parametrize("name", sorted(exercises.EXERCISES))
@@ -24,9 +25,8 @@ WRONG = {
 
 
 def wrong_demo_reset(env, demos, rng):
-    import demos as demos_module
     d, i = int(rng.integers(len(demos.u))), int(rng.integers(demos.u.shape[1]))
-    return demos_module.set_sim_state(env, demos.state_at(d, i), goal=demos.g[d, 0])   # the original goal
+    return oe.set_sim_state(env, demos.state_at(d, i), goal=demos.g[d, 0])   # the original goal
 
 
 @pytest.mark.parametrize("name", sorted(WRONG))

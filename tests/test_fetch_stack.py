@@ -36,10 +36,10 @@ def test_with_one_block_the_observation_equals_fetch_pick_and_place():
     rng = np.random.default_rng(0)
     for _ in range(15):                      # drive the PickAndPlace robot about, then copy its state
         pick.step(rng.uniform(-1, 1, 4).astype(np.float32))
-    state = demos.get_sim_state(pick)
+    state = oe.get_sim_state(pick)
     goal = pick.unwrapped.goal
-    a = demos.set_sim_state(pick, state, goal)
-    b = demos.set_sim_state(stack, state, goal)
+    a = oe.set_sim_state(pick, state, goal)
+    b = oe.set_sim_state(stack, state, goal)
     np.testing.assert_allclose(b["observation"], a["observation"], atol=1e-9)
     np.testing.assert_allclose(b["achieved_goal"], a["achieved_goal"], atol=1e-12)
 
@@ -115,7 +115,7 @@ def test_a_reset_to_a_recorded_state_reproduces_the_recorded_observation():
     env.reset(seed=0)
     for e, t in [(0, 0), (0, 40), (1, 99), (1, 100)]:
         state = {k: arrays[k][e, t] for k in demos.STATE_KEYS}
-        obs = demos.set_sim_state(env, state, arrays["desired_goal"][e, 0])
+        obs = oe.set_sim_state(env, state, arrays["desired_goal"][e, 0])
         np.testing.assert_allclose(obs["observation"], arrays["obs"][e, t], atol=1e-5)
 
 

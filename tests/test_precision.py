@@ -110,8 +110,8 @@ def test_cuda_without_a_gpu_is_refused_in_one_line(capsys):
     assert "no CUDA device" in capsys.readouterr().err
 
 
-TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3", "--hidden", "16",
-        "--layers", "1", "--test-episodes", "4", "--no-progress", "--her-strategy", "future"]
+TINY = ["--env", "BitFlip", "--no-discrete-bitflip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3",
+        "--hidden", "16", "--layers", "1", "--test-episodes", "4", "--no-progress", "--her-strategy", "future"]
 
 
 def test_an_explicit_device_holds_networks_optimiser_state_and_normaliser_there(tmp_path):
@@ -120,9 +120,10 @@ def test_an_explicit_device_holds_networks_optimiser_state_and_normaliser_there(
     run = oe.train(cfg)
     agent = run.agent
     assert agent.device == torch.device("cpu")
-    for net in ("actor", "critic", "actor_targ", "critic_targ"):
+    for net in agent.NETWORKS:
         assert all(p.device == agent.device for p in getattr(agent, net).parameters())
-    assert all(s["exp_avg"].device == agent.device for s in agent.critic_opt.state.values())
+    for opt in agent.OPTIMISERS:
+        assert all(s["exp_avg"].device == agent.device for s in getattr(agent, opt).state.values())
     assert agent.o_norm._mean_t.device == agent.device
 
 

@@ -1,0 +1,228 @@
+"""Demonstration files: the format `oe.py` learns from, its checks, and the safe import of OpenAI
+baselines' files. A leaf module (numpy and the standard library only), so that oe.py, which loads
+demonstrations, and demos.py, which records them, both import it and nothing imports back.
+
+File format (numpy .npz, every entry a plain array, loadable with allow_pickle=False):
+    obs            (E, T+1, |o|)  float32   observation["observation"] at t = 0..T
+    achieved_goal  (E, T+1, |g|)  float32
+    desired_goal   (E, T,   |g|)  float32   the goal in force at each step
+    actions        (E, T,   |a|)  float32
+    success        (E,)           bool      is_success at the last step
+    qpos           (E, T+1, nq)   float64   simulator state at every step, which resets need:
+    qvel           (E, T+1, nv)   float64     joint positions and velocities,
+    mocap_pos      (E, T+1, m, 3) float64     and the pose of the m mocap bodies
+    mocap_quat     (E, T+1, m, 4) float64     (the goal is desired_goal)
+    meta           ()             str       JSON: env_id, horizon, demonstrator, seed, attempts,
+                                            demonstrator success rate, package versions
+OpenAI baselines HER demo files (`obs`, `acs`, `info`: arrays of per-step dicts) are imported too;
+they hold no simulator state, so resets to demo states are refused for them.
+"""
+from __future__ import annotations
+
+import codecs
+import json
+import os
+import pickle
+import zipfile
+from dataclasses import dataclass
+
+import numpy as np
+
+DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
+CACHE_DIR = "demos"
+ACTION_LIMIT = 1.0                # every env here acts in [-1, 1]^|A|, the range of the actor's tanh
+ACTION_TOLERANCE = 1e-3           # demo actions may overshoot that by float rounding, not by more
+STATE_KEYS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
+ARRAY_KEYS = ("obs", "achieved_goal", "desired_goal", "actions", "success")
+# the envs with a scripted demonstrator in demos.py (a test checks the two agree): `--demos auto` there
+SCRIPTED_DEMO_ENVS = ("FetchPickAndPlace-v4", "FetchPush-v4", *(f"FetchStack{n}-v0" for n in range(1, 7)))
+
+
+class DemoFileError(ValueError):
+    """A demonstration file that cannot be used: reported as one line (oe.py and the CLI turn it into
+    a UsageError), never a traceback."""
+
+
+def save(path: str, arrays: dict, meta: dict):
+    """Atomic write: a tmp file renamed into place, so concurrent runs never see half a file."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp.npz"
+    np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
+    os.replace(tmp, path)
+
+
+@dataclass
+class Demos:
+    """Demonstration episodes in the replay buffer's layout, plus the simulator states for resets."""
+    o: np.ndarray            # (E, T+1, |o|)
+    ag: np.ndarray           # (E, T+1, |g|)
+    g: np.ndarray            # (E, T, |g|)
+    u: np.ndarray            # (E, T, |a|)
+    success: np.ndarray      # (E,)
+    states: dict | None      # STATE_KEYS -> (E, T+1, ...), None for baselines files
+    meta: dict
+
+    def shard(self, rank: int, world: int) -> "Demos":
+        """Worker `rank` of `world` keeps demonstrations rank, rank + world, ... (all of them in one process)."""
+        if world == 1:
+            return self
+        if len(self.u) < world:
+            raise DemoFileError(f"{len(self.u)} demonstrations cannot be split across {world} workers")
+        return self.subset(slice(rank, None, world))
+
+    def subset(self, episodes) -> "Demos":
+        """The demonstrations selected by `episodes` (a slice or index array)."""
+        return Demos(self.o[episodes], self.ag[episodes], self.g[episodes], self.u[episodes], self.success[episodes],
+                     None if self.states is None else {k: v[episodes] for k, v in self.states.items()}, self.meta)
+
+    def state_at(self, episode: int, t: int) -> dict:
+        if self.states is None:
+            raise DemoFileError("these demonstrations carry no simulator states, so resets to demo states "
+                                "are impossible; pass --no-resets")
+        return {k: v[episode, t] for k, v in self.states.items()}
+
+
+def load(path: str, gid: str, dims: dict) -> Demos:
+    """Read and check a demo file (ours or OpenAI baselines'); every problem is a one-line UsageError."""
+    if not os.path.isfile(path):
+        raise DemoFileError(f"no demo file at {path}")
+    if not zipfile.is_zipfile(path):
+        raise DemoFileError(f"cannot read demo file {path}: not an .npz archive")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except ValueError as e:
+        if "allow_pickle" not in str(e):
+            raise DemoFileError(f"cannot read demo file {path}: {e}") from None
+        data = _load_baselines(path)
+    except Exception as e:
+        raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
+    try:
+        return _checked(data, path, gid, dims)
+    except DemoFileError:
+        raise
+    except Exception as e:      # whatever a damaged file gets past the checks still ends in one line
+        raise DemoFileError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
+
+
+def _checked(data: dict, path: str, gid: str, dims: dict) -> Demos:
+    """The arrays of a demo file as Demos, once they fit the env: keys, shapes, numbers, action range."""
+    missing = [k for k in ARRAY_KEYS + ("meta",) if k not in data]
+    if missing:
+        raise DemoFileError(f"demo file {path} lacks {', '.join(repr(k) for k in missing)}")
+    try:
+        meta = json.loads(str(data["meta"]))
+        assert isinstance(meta, dict)
+    except (ValueError, AssertionError):
+        raise DemoFileError(f"demo file {path}: its meta entry is not a JSON object") from None
+    for k in ARRAY_KEYS + tuple(k for k in STATE_KEYS if k in data):
+        if data[k].dtype.kind not in "biuf":
+            raise DemoFileError(f"demo file {path}: {k} holds {data[k].dtype} values, not numbers")
+    if data["success"].ndim != 1:
+        raise DemoFileError(f"demo file {path}: success has shape {data['success'].shape}, not (episodes,)")
+    if meta.get("env_id", gid) != gid:
+        raise DemoFileError(f"demo file {path} was made on {meta['env_id']}, not {gid}")
+    T, E = dims["T"], len(data["success"])
+    steps = data["actions"].shape[1] if data["actions"].ndim == 3 else None
+    if steps is not None and steps != T:
+        raise DemoFileError(f"demo file {path}: its episodes have {steps} steps, {gid}'s horizon is {T}; "
+                            f"demonstrations must be whole episodes of the env they are used on")
+    expected = {"obs": (E, T + 1, dims["o"]), "achieved_goal": (E, T + 1, dims["g"]),
+                "desired_goal": (E, T, dims["g"]), "actions": (E, T, dims["u"]), "success": (E,)}
+    has_states = all(k in data for k in STATE_KEYS)
+    if has_states:
+        expected.update({k: (E, T + 1) + data[k].shape[2:] for k in STATE_KEYS})
+    for k, shape in expected.items():
+        if data[k].shape != shape:
+            raise DemoFileError(f"demo file {path}: {k} has shape {data[k].shape}, {gid} needs {shape} "
+                                f"(episodes, steps, dims)")
+        if data[k].dtype.kind == "f" and not np.isfinite(data[k]).all():
+            raise DemoFileError(f"demo file {path}: {k} contains NaN or infinite values")
+    outside = np.abs(data["actions"]) > ACTION_LIMIT + ACTION_TOLERANCE
+    if outside.any():
+        raise DemoFileError(f"demo file {path}: {int(outside.any(-1).sum())} actions lie outside the action space "
+                            f"[-{ACTION_LIMIT:g}, {ACTION_LIMIT:g}] (largest |a| = {np.abs(data['actions']).max():.3g}); "
+                            f"the actor's tanh cannot reach them, so the BC loss could never fall")
+    states = {k: data[k] for k in STATE_KEYS} if has_states else None
+    return Demos(data["obs"].astype(np.float32), data["achieved_goal"].astype(np.float32),
+                 data["desired_goal"].astype(np.float32), data["actions"].astype(np.float32),
+                 data["success"].astype(bool), states, meta)
+
+
+# What a pickled numpy object array of plain values needs, and nothing more: numpy's array and scalar
+# reconstruction and dtypes (under numpy 2's and numpy 1's module names), and the bytes codec that
+# pickle protocol 2 uses for raw buffers. dict, list, tuple, str, numbers and bools need no global.
+SAFE_PICKLE_GLOBALS = {
+    **{(m, name): getattr(np._core.multiarray, name) for m in ("numpy._core.multiarray", "numpy.core.multiarray")
+       for name in ("_reconstruct", "scalar")},
+    ("numpy", "ndarray"): np.ndarray, ("numpy", "dtype"): np.dtype,
+    **{(m, "dtype"): np.dtype for m in ("numpy._core.multiarray", "numpy.core.multiarray")},
+    ("_codecs", "encode"): codecs.encode,
+}
+
+
+class RefusedPickle(Exception):
+    """A pickle asked for a global that is not in SAFE_PICKLE_GLOBALS."""
+
+
+class SafeUnpickler(pickle.Unpickler):
+    """Unpickles numpy arrays of plain values; any other global (os.system, eval, a class) is
+    refused before it is looked up, so no code in the file can run."""
+
+    def find_class(self, module: str, name: str):
+        if (module, name) not in SAFE_PICKLE_GLOBALS:
+            raise RefusedPickle(f"{module}.{name}")
+        return SAFE_PICKLE_GLOBALS[module, name]
+
+
+def _read_npz_safely(path: str) -> dict:
+    """Every array of an .npz archive; object arrays are unpickled by SafeUnpickler only."""
+    arrays = {}
+    with zipfile.ZipFile(path) as archive:
+        for member in archive.namelist():
+            key = member[:-4] if member.endswith(".npy") else member
+            with archive.open(member) as fp:
+                version = np.lib.format.read_magic(fp)
+                read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                    np.lib.format.read_array_header_2_0
+                shape, fortran, dtype = read_header(fp)
+                if not dtype.hasobject:
+                    fp.close()
+                    with archive.open(member) as fp2:
+                        arrays[key] = np.lib.format.read_array(fp2, allow_pickle=False)
+                    continue
+                array = SafeUnpickler(fp).load()
+            if not isinstance(array, np.ndarray) or array.shape != shape:
+                raise ValueError(f"{key} does not unpickle to an array of shape {shape}")
+            arrays[key] = array
+    return arrays
+
+
+def _load_baselines(path: str) -> dict:
+    """OpenAI baselines HER demos: obs (E, T+1) of dicts, acs (E, T, |a|), info (E, T) of dicts.
+    These are pickled object arrays, read with SafeUnpickler: plain values only, never code."""
+    try:
+        f = _read_npz_safely(path)
+    except RefusedPickle as e:
+        raise DemoFileError(f"demo file {path} holds a pickle that asks for {e}, which is not plain data; "
+                            f"refused (nothing in it was run)") from None
+    except Exception as e:
+        raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+    if not {"obs", "acs", "info"} <= set(f):
+        raise DemoFileError(f"demo file {path} holds pickled objects but is not a baselines HER demo "
+                            f"file (obs, acs, info)")
+    obs, acs, info = f["obs"], f["acs"], f["info"]
+    try:
+        return {"obs": np.array([[s["observation"] for s in ep] for ep in obs], np.float32),
+                "achieved_goal": np.array([[s["achieved_goal"] for s in ep] for ep in obs], np.float32),
+                "desired_goal": np.array([[s["desired_goal"] for s in ep[:-1]] for ep in obs], np.float32),
+                "actions": np.array(acs, np.float32),
+                "success": np.array([bool(np.asarray(ep[-1]["is_success"]).item()) for ep in info]),
+                "meta": np.array(json.dumps({"format": "openai-baselines-her"}))}
+    except Exception as e:
+        raise DemoFileError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})"
+                            .splitlines()[0]) from None
+
+
+def cache_path(gid: str, episodes: int) -> str:
+    return os.path.join(CACHE_DIR, f"{gid}-{episodes}-seed{DEMO_SEED}.npz")

@@ -1,0 +1,58 @@
+"""The project's imports run one way: envs and leaf modules import none of ours, oe.py imports only
+those, and everything else imports oe (the command-line entry points aside)."""
+import ast
+import os
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OURS = {os.path.splitext(f)[0] for f in os.listdir(ROOT) if f.endswith(".py")}
+LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results"}
+
+
+def imports_of(module: str) -> set:
+    """Our modules that `module` imports anywhere, except under `if __name__ == "__main__":`."""
+    tree = ast.parse(open(os.path.join(ROOT, module + ".py")).read())
+    found = set()
+
+    def visit(node):
+        if isinstance(node, ast.If) and "__main__" in ast.unparse(node.test):
+            return                                  # the entry point may start the command line
+        if isinstance(node, ast.Import):
+            found.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found.add(node.module.split(".")[0])
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+    visit(tree)
+    return found & OURS - {module}
+
+
+def test_the_envs_and_leaf_modules_import_none_of_ours():
+    for leaf in LEAVES:
+        assert imports_of(leaf) == set(), leaf
+
+
+def test_oe_imports_only_the_envs_and_the_leaf_modules():
+    assert imports_of("oe") <= LEAVES
+
+
+def test_the_import_graph_has_no_cycle():
+    graph = {m: imports_of(m) for m in OURS}
+    done, stack = set(), []
+
+    def walk(m):
+        assert m not in stack, "import cycle: " + " -> ".join(stack[stack.index(m):] + [m])
+        if m in done:
+            return
+        stack.append(m)
+        for n in graph[m]:
+            walk(n)
+        stack.pop()
+        done.add(m)
+    for m in graph:
+        walk(m)
+
+
+def test_every_envs_scripted_demonstrator_is_where_demos_auto_looks():
+    import demo_file
+    import demos
+    assert set(demos.DEMONSTRATORS) == set(demo_file.SCRIPTED_DEMO_ENVS)
