@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 import cli
+import demos as demos_module
 import oe
 import plot_results
 
@@ -97,6 +98,7 @@ def gym_env_rate(env, seconds: float) -> float:
 
 
 def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
+    demos_module.ensure_cached(cfg)
     run = oe.Run(cfg)
     cfg, dims = run.cfg, run.dims
     env = oe.make_env(cfg)
@@ -209,8 +211,10 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
              "| batch | plain fp32 eager | plain bf16 autocast | oe.py fp32 | oe.py bf16 | oe.py bf16 / plain fp32 |",
              "|---:|---:|---:|---:|---:|---:|"]
     n_demos = 100 if demos == "auto" else len(np.load(demos)["success"])
-    run = oe.Run(oe.Config(env="FetchPickAndPlace", demos=demos, n_demos=n_demos, run_dir="/tmp/oe-benchmark",
-                           progress=False, torch_threads=threads))
+    cfg = oe.Config(env="FetchPickAndPlace", demos=demos, n_demos=n_demos, run_dir="/tmp/oe-benchmark",
+                    progress=False, torch_threads=threads)
+    demos_module.ensure_cached(cfg)
+    run = oe.Run(cfg)
     for _ in range(4):
         ep, _ = oe.rollout(run.envs, run.agent, run.dims, run.rng, explore=True)
         run.buffer.store(ep)

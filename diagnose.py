@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 import cli
+import demos
 import oe
 
 WORST_FRACTION = 0.01        # the "worst 1% of rows" of table 1
@@ -38,6 +39,7 @@ def restore(path: str) -> oe.Run:
     cfg = oe.Config(**ckpt["config"])
     if cfg.bc_only:
         raise oe.UsageError(f"{path} is a BC-alone run: it has no critic to diagnose")
+    demos.ensure_cached(cfg)
     run = oe.Run(cfg)
     run.load_state_dict(ckpt)
     return run
