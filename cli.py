@@ -47,6 +47,11 @@ def config_from_args(given: dict) -> Config:
     env_id(cfg.env)
     if env_id(cfg.env) != "BitFlip-v0" and "n_bits" in given:
         raise UsageError("--n-bits applies only to --env BitFlip")
+    if env_id(cfg.env) != "BitFlip-v0" and "discrete_bitflip" in given:
+        raise UsageError("--discrete-bitflip applies only to --env BitFlip")
+    if env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip and cfg.uses_demos:
+        raise UsageError("demonstrations train DDPG's actor; BitFlip's discrete actions are learnt by DQN: "
+                         "add --no-discrete-bitflip or --demos none")
     if not env_id(cfg.env).startswith("FetchStack") and "reward" in given:
         raise UsageError("--reward applies only to --env FetchStack")
     if cfg.reward not in ("sparse", "step"):
