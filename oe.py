@@ -175,7 +175,10 @@ class Config:
         if self.bc_only:
             return "bc"
         if not self.uses_demos:
-            return "her" if self.her else "ddpg"
+            dqn = env_id(self.env) == "BitFlip-v0" and self.discrete_bitflip     # DQNAgent learns it
+            if self.her:
+                return "her-dqn" if dqn else "her"
+            return "dqn" if dqn else "ddpg"
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
         return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "")
 
