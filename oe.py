@@ -1038,6 +1038,21 @@ def write_logs(run: Run):
                       f"{run.cfg.env} seed {run.cfg.seed}")
 
 
+def tensorboard_writer(run: Run):
+    """TensorBoard event files in the run directory (`tensorboard --logdir runs`); progress.csv stays
+    the record. A resumed run first drops events past its checkpoint, so no epoch is logged twice."""
+    from torch.utils.tensorboard import SummaryWriter
+    return SummaryWriter(run.cfg.run_dir, purge_step=run.env_steps + 1 if run.epoch else None)
+
+
+def log_tensorboard(writer, row: dict):
+    """Every figure of the epoch's CSV row (but the epoch and step counters) against env steps."""
+    for key in LOG_FIELDS[2:]:
+        if math.isfinite(row[key]):
+            writer.add_scalar(key, row[key], row["env_steps"])
+    writer.flush()
+
+
 def epoch_summary(row: dict) -> str:
     parts = [f"epoch {row['epoch']:3d}", f"steps {row['env_steps']:8d}", f"test {row['test_success']:.3f}",
              f"train {row['train_success']:.3f}"]
@@ -1061,6 +1076,7 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
         os.makedirs(cfg.run_dir, exist_ok=True)
         with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
             json.dump({**dataclasses.asdict(cfg), "workers": run.world}, f, indent=2)
+    tensorboard = tensorboard_writer(run) if writer else None
     while run.epoch < cfg.epochs:
         row = run.train_epoch()
         check_finite(run, row)
@@ -1068,7 +1084,10 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
         if writer:
             print(epoch_summary(row), flush=True)
             write_logs(run)
+            log_tensorboard(tensorboard, row)
             save_checkpoint(state, os.path.join(cfg.run_dir, CHECKPOINT))
+    if tensorboard is not None:
+        tensorboard.close()
     barrier()                                       # no worker returns before rank 0's last checkpoint
     return run
 

@@ -241,3 +241,19 @@ def test_a_checkpoint_carries_its_format_and_an_unknown_format_is_refused_in_one
     out = run_cli("--play", d)
     assert out.returncode == 2 and "has format 99; this oe.py reads format 1" in out.stderr
     assert out.stderr.count("\n") == 1
+
+
+def test_tensorboard_event_files_hold_the_same_per_epoch_figures_as_the_csv(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    d = str(tmp_path / "run")
+    cli.main(TINY + ["--epochs", "2", "--run-dir", d])
+    cli.main(["--resume", d, "--epochs", "3"])               # a resumed run appends, never repeats an epoch
+    events = EventAccumulator(d)
+    events.Reload()
+    with open(os.path.join(d, "progress.csv")) as f:
+        csv_rows = list(csv.DictReader(f))
+    for key in ("test_success", "critic_loss", "actor_loss", "q_pi", "train_success", "env_steps_per_s"):
+        logged = [(e.step, e.value) for e in events.Scalars(key)]
+        assert [s for s, _ in logged] == [int(r["env_steps"]) for r in csv_rows], key
+        np.testing.assert_allclose([v for _, v in logged], [float(r[key]) for r in csv_rows], rtol=1e-6)
+    assert "bc_loss" not in events.Tags()["scalars"]          # not logged by this run (no demos): not written
