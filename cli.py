@@ -124,6 +124,7 @@ def play(path: str, given: dict) -> dict:
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
     run.agent.load_state_dict(ckpt["agent"])
+    print(f"playing {cfg.test_episodes} test episodes of {path} ({env_id(cfg.env)})", file=sys.stderr, flush=True)
     episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
     result = summarise_episodes(episodes["success"], episodes["first_success"])
     stack = run.eval_envs[0].unwrapped

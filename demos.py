@@ -208,6 +208,8 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
     rng = np.random.default_rng(seed)                # the imperfections' own randomness
     rows = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
     attempts, successes = 0, 0
+    from tqdm import tqdm
+    bar = tqdm(total=episodes, desc=f"recording {gid} demonstrations", leave=False, disable=not sys.stderr.isatty())
     while len(rows["success"]) < episodes:
         obs, _ = env.reset(seed=seed + attempts)
         policy = ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, T) if imperfect.any() else DEMONSTRATORS[gid]
@@ -229,6 +231,8 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
         if success or keep_failures:
             for k in ARRAY_KEYS + STATE_KEYS:
                 rows[k].append(success if k == "success" else np.array(ep[k]))
+            bar.update()
+    bar.close()
     arrays = {k: np.array(v, dtype=np.float64 if k in STATE_KEYS else (bool if k == "success" else np.float32))
               for k, v in rows.items()}
     meta = {"env_id": gid, "horizon": T, "demonstrator": DEMONSTRATORS[gid].__name__, "seed": seed,
