@@ -15,7 +15,7 @@ The file reads in the order of the paper:
   9. Rollouts, with resets to demonstration states (IV-D), and the deterministic evaluation.
  10. The training loop (epochs / cycles / episodes / optimisation steps, as in HER), logging, checkpoints.
  11. Command line: in cli.py (one flag per Config field, their checks, --resume, --play); the
-     data-parallel plumbing (torchrun workers) is in distributed.py.
+     data-parallel plumbing (torchrun workers) is in distributed.py, checkpoint and log I/O in runlog.py.
 
 Equations, in the paper's notation (s includes the goal g):
   critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [r_min/(1-gamma), 0];  L_Q = mean (Q(s,a) - y)^2
@@ -61,6 +61,10 @@ import torch
 import torch.nn as nn
 
 import demo_file
+from runlog import (  # noqa: F401  (checkpoints, logs and errors: cli.py and the tests use them as oe.*)
+    CHECKPOINT, CHECKPOINT_FORMAT, DEMO_FIELDS, LOG_FIELDS, TIMING_FIELDS, TrainingFault, UsageError, _progress,
+    check_finite, epoch_summary, load_checkpoint, log_tensorboard, save_checkpoint, success_text,
+    tensorboard_writer)
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 
 # ----------------------------------------------------------------------------------------------
@@ -192,15 +196,6 @@ def native_bf16_matmuls() -> bool:
     except OSError:
         return False
     return "amx_bf16" in flags or "avx512_bf16" in flags
-
-
-class UsageError(Exception):
-    """Bad input from the user: reported as one line and a non-zero exit, never a traceback."""
-
-
-class TrainingFault(Exception):
-    """A run that cannot go on (a loss or parameter not finite, a checkpoint that cannot be written):
-    one line and a non-zero exit, the last good checkpoint left as it was."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -573,9 +568,11 @@ class Agent:
         """The actor's (W^T, b) per layer in numpy, for Agent.act. On the CPU they are views sharing the
         parameters' memory (the optimiser and load_state_dict update in place, so they are always
         current); on another device, a copy, refreshed after every optimisation phase."""
-        acting = self.actor.net if hasattr(self, "actor") else self.q
         self._acting_layers = [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy())
-                               for m in acting if isinstance(m, nn.Linear)]
+                               for m in self.acting_net() if isinstance(m, nn.Linear)]
+
+    def acting_net(self) -> nn.Sequential:
+        return self.actor.net
 
     def autocast(self):
         """The optimisation step's precision: bf16 autocast of the hidden layers' matmuls, or nothing."""
@@ -726,6 +723,9 @@ class DQNAgent(Agent):
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
 
+    def acting_net(self) -> nn.Sequential:
+        return self.q
+
     def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
         """argmax_a Q(s, g, a) per env, stored as the action's index; exploring, with probability
         random_eps a uniform random action instead (epsilon-greedy)."""
@@ -833,14 +833,6 @@ def play_test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rn
             "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
 
 
-def success_text(summary: dict) -> str:
-    """'success 0.490 over 100 episodes, median steps to success 92.0' (summarise_episodes' figures);
-    the median is 'none' when no episode succeeded."""
-    median = summary["median_steps_to_success"]
-    steps = "none" if math.isnan(median) else f"{median:.1f}"
-    return f"success {summary['success']:.3f} over {summary['episodes']} episodes, median steps to success {steps}"
-
-
 def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
     """Success rate over all episodes; median first-success step over the successful ones."""
     steps = first_success[np.asarray(success, bool)]
@@ -859,13 +851,6 @@ def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.rand
 # 10. Training loop, logging, checkpoints
 # ----------------------------------------------------------------------------------------------
 
-LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_success", "critic_loss", "actor_loss",
-              "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo", "demo_reset_frac", "wall_s",
-              "env_steps_per_s")
-TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
-DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
-CHECKPOINT = "checkpoint.pt"
-CHECKPOINT_FORMAT = 1            # bumped whenever state_dict's layout changes; other versions are refused
 RANK_SEED_STRIDE = 1_000_003     # worker r draws from seed + r * stride: distinct streams from one seed
 ENV_SEEDS_PER_RUN = 10_000       # env seeds of run seed s start at s * this (train envs, then test envs)
 
@@ -974,56 +959,6 @@ class Run:
             env.unwrapped.np_random.bit_generator.state = state
 
 
-def _progress(it, desc: str, enabled: bool):
-    if not enabled:
-        return it
-    from tqdm import tqdm
-    return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
-
-
-def check_finite(run: Run, row: dict):
-    """Stop a diverged run before its checkpoint is written: every logged loss and Q, and every
-    parameter of the four networks, must be finite."""
-    for key in run.logged:
-        if not math.isfinite(row[key]):
-            raise TrainingFault(f"epoch {row['epoch']}: {key} is {row[key]}; the run stopped, its last "
-                                f"checkpoint is that of epoch {row['epoch'] - 1}")
-    for name in run.agent.NETWORKS:
-        for pname, p in getattr(run.agent, name).named_parameters():
-            if not torch.isfinite(p).all():
-                raise TrainingFault(f"epoch {row['epoch']}: parameter {name}.{pname} is not finite; the run "
-                                    f"stopped, its last checkpoint is that of epoch {row['epoch'] - 1}")
-
-
-def save_checkpoint(state: dict, path: str):
-    """Atomic: written beside the target and renamed, so a kill or a failed write (disk full) never
-    leaves half a checkpoint, and the previous one stays loadable."""
-    tmp = path + ".tmp"
-    try:
-        torch.save(state, tmp)
-    except Exception as e:
-        with contextlib.suppress(OSError):
-            os.remove(tmp)
-        raise TrainingFault(f"cannot write checkpoint {path} ({type(e).__name__}: {e}); the previous "
-                            f"checkpoint is unchanged".splitlines()[0]) from None
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str) -> dict:
-    if os.path.isdir(path):
-        path = os.path.join(path, CHECKPOINT)
-    if not os.path.isfile(path):
-        raise UsageError(f"no checkpoint at {path}")
-    try:
-        ckpt = torch.load(path, weights_only=True, map_location="cpu")   # any device's, onto any device
-    except Exception as e:
-        raise UsageError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
-    version = ckpt.get("format", 1) if isinstance(ckpt, dict) else None    # format 1 was not yet stamped
-    if version != CHECKPOINT_FORMAT:
-        raise UsageError(f"checkpoint {path} has format {version!r}; this oe.py reads format {CHECKPOINT_FORMAT}")
-    return ckpt
-
-
 def write_logs(run: Run):
     """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps)."""
     d = run.cfg.run_dir
@@ -1036,33 +971,6 @@ def write_logs(run: Run):
     curve = {k: np.array([row[k] for row in run.history]) for k in ("env_steps", "test_success")}
     plot_results.plot({run.cfg.method_name(): {run.cfg.seed: curve}}, os.path.join(d, "success.png"),
                       f"{run.cfg.env} seed {run.cfg.seed}")
-
-
-def tensorboard_writer(run: Run):
-    """TensorBoard event files in the run directory (`tensorboard --logdir runs`); progress.csv stays
-    the record. A resumed run first drops events past its checkpoint, so no epoch is logged twice."""
-    from torch.utils.tensorboard import SummaryWriter
-    return SummaryWriter(run.cfg.run_dir, purge_step=run.env_steps + 1 if run.epoch else None)
-
-
-def log_tensorboard(writer, row: dict):
-    """Every figure of the epoch's CSV row (but the epoch and step counters) against env steps."""
-    for key in LOG_FIELDS[2:]:
-        if math.isfinite(row[key]):
-            writer.add_scalar(key, row[key], row["env_steps"])
-    writer.flush()
-
-
-def epoch_summary(row: dict) -> str:
-    parts = [f"epoch {row['epoch']:3d}", f"steps {row['env_steps']:8d}", f"test {row['test_success']:.3f}",
-             f"train {row['train_success']:.3f}"]
-    for key, label, fmt in (("critic_loss", "Lq", ".4f"), ("q_pi", "Q", ".3f"), ("bc_loss", "Lbc", ".4f"),
-                            ("qfilter_accept", "qfilter", ".2f")):
-        if not math.isnan(row[key]):
-            parts.append(f"{label} {row[key]:{fmt}}")
-    if row["demo_reset_frac"] > 0:
-        parts.append(f"demo-resets {row['demo_reset_frac']:.2f}")
-    return "  ".join(parts + [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"])
 
 
 def train(cfg: Config, resume: dict | None = None) -> Run:

@@ -5,7 +5,7 @@ import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = {os.path.splitext(f)[0] for f in os.listdir(ROOT) if f.endswith(".py")}
-LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results"}
+LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "runlog"}
 
 
 def imports_of(module: str) -> set:

@@ -1,0 +1,112 @@
+"""What a training run writes and reads beside the algorithm: checkpoints (atomic, versioned), the
+TensorBoard log, the one-line summaries, and the errors that end a run in one line. A leaf module: oe.py imports it, it imports none of ours."""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+
+import torch
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported as one line and a non-zero exit, never a traceback."""
+
+
+class TrainingFault(Exception):
+    """A run that cannot go on (a loss or parameter not finite, a checkpoint that cannot be written):
+    one line and a non-zero exit, the last good checkpoint left as it was."""
+
+
+LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_success", "critic_loss", "actor_loss",
+              "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo", "demo_reset_frac", "wall_s",
+              "env_steps_per_s")
+TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
+DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
+CHECKPOINT = "checkpoint.pt"
+CHECKPOINT_FORMAT = 1            # bumped whenever state_dict's layout changes; other versions are refused
+
+
+def success_text(summary: dict) -> str:
+    """'success 0.490 over 100 episodes, median steps to success 92.0' (summarise_episodes' figures);
+    the median is 'none' when no episode succeeded."""
+    median = summary["median_steps_to_success"]
+    steps = "none" if math.isnan(median) else f"{median:.1f}"
+    return f"success {summary['success']:.3f} over {summary['episodes']} episodes, median steps to success {steps}"
+
+
+def _progress(it, desc: str, enabled: bool):
+    if not enabled:
+        return it
+    from tqdm import tqdm
+    return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
+
+
+def check_finite(run, row: dict):
+    """Stop a diverged run before its checkpoint is written: every logged loss and Q, and every
+    parameter of the four networks, must be finite."""
+    for key in run.logged:
+        if not math.isfinite(row[key]):
+            raise TrainingFault(f"epoch {row['epoch']}: {key} is {row[key]}; the run stopped, its last "
+                                f"checkpoint is that of epoch {row['epoch'] - 1}")
+    for name in run.agent.NETWORKS:
+        for pname, p in getattr(run.agent, name).named_parameters():
+            if not torch.isfinite(p).all():
+                raise TrainingFault(f"epoch {row['epoch']}: parameter {name}.{pname} is not finite; the run "
+                                    f"stopped, its last checkpoint is that of epoch {row['epoch'] - 1}")
+
+
+def save_checkpoint(state: dict, path: str):
+    """Atomic: written beside the target and renamed, so a kill or a failed write (disk full) never
+    leaves half a checkpoint, and the previous one stays loadable."""
+    tmp = path + ".tmp"
+    try:
+        torch.save(state, tmp)
+    except Exception as e:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise TrainingFault(f"cannot write checkpoint {path} ({type(e).__name__}: {e}); the previous "
+                            f"checkpoint is unchanged".splitlines()[0]) from None
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str) -> dict:
+    if os.path.isdir(path):
+        path = os.path.join(path, CHECKPOINT)
+    if not os.path.isfile(path):
+        raise UsageError(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, weights_only=True, map_location="cpu")   # any device's, onto any device
+    except Exception as e:
+        raise UsageError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+    version = ckpt.get("format", 1) if isinstance(ckpt, dict) else None    # format 1 was not yet stamped
+    if version != CHECKPOINT_FORMAT:
+        raise UsageError(f"checkpoint {path} has format {version!r}; this oe.py reads format {CHECKPOINT_FORMAT}")
+    return ckpt
+
+
+def tensorboard_writer(run):
+    """TensorBoard event files in the run directory (`tensorboard --logdir runs`); progress.csv stays
+    the record. A resumed run first drops events past its checkpoint, so no epoch is logged twice."""
+    from torch.utils.tensorboard import SummaryWriter
+    return SummaryWriter(run.cfg.run_dir, purge_step=run.env_steps + 1 if run.epoch else None)
+
+
+def log_tensorboard(writer, row: dict):
+    """Every figure of the epoch's CSV row (but the epoch and step counters) against env steps."""
+    for key in LOG_FIELDS[2:]:
+        if math.isfinite(row[key]):
+            writer.add_scalar(key, row[key], row["env_steps"])
+    writer.flush()
+
+
+def epoch_summary(row: dict) -> str:
+    parts = [f"epoch {row['epoch']:3d}", f"steps {row['env_steps']:8d}", f"test {row['test_success']:.3f}",
+             f"train {row['train_success']:.3f}"]
+    for key, label, fmt in (("critic_loss", "Lq", ".4f"), ("q_pi", "Q", ".3f"), ("bc_loss", "Lbc", ".4f"),
+                            ("qfilter_accept", "qfilter", ".2f")):
+        if not math.isnan(row[key]):
+            parts.append(f"{label} {row[key]:{fmt}}")
+    if row["demo_reset_frac"] > 0:
+        parts.append(f"demo-resets {row['demo_reset_frac']:.2f}")
+    return "  ".join(parts + [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"])
