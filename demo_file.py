@@ -1,6 +1,7 @@
 """Demonstration files: the format `oe.py` learns from, its checks, and the safe import of OpenAI
-baselines' files. A leaf module (numpy and the standard library only), so that oe.py, which loads
-demonstrations, and demos.py, which records them, both import it and nothing imports back.
+baselines' files and Minari datasets. A leaf module (numpy and the standard library; minari only inside
+the two functions that need it), so that oe.py, which loads demonstrations, and demos.py, which records
+them, both import it and nothing imports back.
 
 File format (numpy .npz, every entry a plain array, loadable with allow_pickle=False):
     obs            (E, T+1, |o|)  float32   observation["observation"] at t = 0..T
@@ -16,6 +17,11 @@ File format (numpy .npz, every entry a plain array, loadable with allow_pickle=F
                                             demonstrator success rate, package versions
 OpenAI baselines HER demo files (`obs`, `acs`, `info`: arrays of per-step dicts) are imported too;
 they hold no simulator state, so resets to demo states are refused for them.
+
+Minari datasets (Farama's offline-data format; `--demos minari:NAME` reads the local dataset NAME):
+the episodes' Dict observations, actions and rewards as Minari stores them, the simulator states and
+is_success as per-step infos (T+1 rows, the first from the reset), and this file's meta as the
+dataset's `oe_demo_meta` entry. `minari` is imported only where a dataset is read or written.
 """
 from __future__ import annotations
 
@@ -23,11 +29,14 @@ import codecs
 import json
 import os
 import pickle
+import warnings
 import zipfile
 from dataclasses import dataclass
 
 import numpy as np
 
+MINARI_PREFIX = "minari:"         # --demos minari:NAME names a local Minari dataset, not a file
+MINARI_META_KEY = "oe_demo_meta"  # the dataset metadata entry that holds a demo file's meta (JSON)
 DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
 CACHE_DIR = "demos"
 ACTION_LIMIT = 1.0                # every env here acts in [-1, 1]^|A|, the range of the actor's tanh
@@ -83,7 +92,16 @@ class Demos:
 
 
 def load(path: str, gid: str, dims: dict) -> Demos:
-    """Read and check a demo file (ours or OpenAI baselines'); every problem is a one-line UsageError."""
+    """Read and check a demo file (ours or OpenAI baselines') or a local Minari dataset
+    (`minari:NAME`); every problem is a one-line DemoFileError."""
+    if path.startswith(MINARI_PREFIX):
+        try:
+            data = read_minari(path[len(MINARI_PREFIX):])
+            return _checked(data, path, gid, dims)
+        except DemoFileError:
+            raise
+        except Exception as e:
+            raise DemoFileError(f"cannot read Minari dataset {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
     if not os.path.isfile(path):
         raise DemoFileError(f"no demo file at {path}")
     if not zipfile.is_zipfile(path):
@@ -222,6 +240,93 @@ def _load_baselines(path: str) -> dict:
     except Exception as e:
         raise DemoFileError(f"demo file {path}: malformed baselines demo ({type(e).__name__}: {e})"
                             .splitlines()[0]) from None
+
+
+def write_minari(dataset_id: str, demos: Demos, rewards: np.ndarray, is_success: np.ndarray, env_spec=None) -> str:
+    """`demos` as the local Minari dataset `dataset_id`, in the directory Minari uses
+    (MINARI_DATASETS_PATH, else ~/.minari/datasets). rewards (E, T) and is_success (E, T+1) come from
+    the env, which this module does not know. Returns the dataset's path."""
+    import gymnasium as gym
+    import minari
+    from minari.data_collector import EpisodeBuffer
+    path = new_minari_path(dataset_id)
+    E, T = demos.u.shape[:2]
+    goals = np.concatenate([demos.g, demos.g[:, -1:]], axis=1)        # T+1 rows, as Minari keeps observations
+    box = lambda shape, low=-np.inf, high=np.inf: gym.spaces.Box(low, high, shape, np.float32)
+    observation_space = gym.spaces.Dict({"observation": box(demos.o.shape[2:]), "achieved_goal": box(goals.shape[2:]),
+                                         "desired_goal": box(goals.shape[2:])})
+    states = demos.states or {}
+    episodes = [EpisodeBuffer(
+        id=e, observations={"observation": demos.o[e], "achieved_goal": demos.ag[e], "desired_goal": goals[e]},
+        actions=demos.u[e], rewards=list(rewards[e]), terminations=[False] * T, truncations=[False] * (T - 1) + [True],
+        infos={"is_success": is_success[e].astype(bool), **{k: v[e] for k, v in states.items()}})
+        for e in range(E)]
+    with warnings.catch_warnings():     # Minari asks for an author's name and email: not ours to invent
+        warnings.simplefilter("ignore", UserWarning)
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id, episodes, env=env_spec, eval_env=env_spec, observation_space=observation_space,
+            action_space=box(demos.u.shape[2:], -ACTION_LIMIT, ACTION_LIMIT),
+            algorithm_name=demos.meta.get("demonstrator", "demonstrations"), code_permalink="demos.py of this project",
+            description=f"{E} demonstrations of {demos.meta.get('env_id', '?')} in oe.py's layout (simulator states "
+                        f"{'in the infos' if states else 'absent'})")
+    dataset.storage.update_metadata({MINARI_META_KEY: json.dumps(demos.meta)})
+    return path
+
+
+def new_minari_path(dataset_id: str) -> str:
+    """Where the Minari dataset `dataset_id` will be written; a one-line error if one is there already."""
+    from minari.storage import get_dataset_path
+    path = str(get_dataset_path(dataset_id))
+    if os.path.exists(path):
+        raise DemoFileError(f"a Minari dataset {dataset_id} exists already at {path}; choose another name "
+                            f"(Minari never overwrites one)")
+    return path
+
+
+def read_minari(dataset_id: str) -> dict:
+    """A local Minari dataset as the arrays of this file's layout (for _checked). Its episodes must be
+    whole episodes of Dict observations (observation, achieved_goal, desired_goal), all of one length;
+    success is infos["is_success"] at the last step (else a last reward of 0, the sparse convention);
+    simulator states are taken from the infos when every one of STATE_KEYS is there."""
+    import minari
+    from minari.storage import get_dataset_path
+    path = get_dataset_path(dataset_id)
+    if not os.path.isfile(os.path.join(path, "data", "metadata.json")):
+        raise DemoFileError(f"no local Minari dataset {dataset_id} (looked in {path}; "
+                            f"`python demos.py --to-minari NAME` writes one)")
+    with open(os.path.join(path, "data", "metadata.json")) as f:
+        raw = json.load(f)
+    # Minari makes the dataset's env (gym.make of its spec's entry point: code named by the file) when
+    # the spaces are missing; a dataset must carry them, so that opening one never runs code.
+    if not isinstance(raw, dict) or not {"observation_space", "action_space"} <= set(raw):
+        raise DemoFileError(f"Minari dataset {dataset_id} does not record its observation and action spaces; "
+                            f"refused (reading it would construct the env its metadata names)")
+    dataset = minari.load_dataset(dataset_id, download=False)   # local only: nothing is fetched at run time
+    episodes = list(dataset.iterate_episodes())
+    if not episodes:
+        raise DemoFileError(f"Minari dataset {dataset_id} holds no episodes")
+    lengths = sorted({len(ep) for ep in episodes})
+    if len(lengths) > 1:
+        raise DemoFileError(f"Minari dataset {dataset_id}: its episodes have {lengths[0]} to {lengths[-1]} steps; "
+                            f"demonstrations must be whole episodes of one horizon")
+    if not isinstance(episodes[0].observations, dict) or \
+            not {"observation", "achieved_goal", "desired_goal"} <= set(episodes[0].observations):
+        raise DemoFileError(f"Minari dataset {dataset_id}: its observations are not goal-env dicts "
+                            f"(observation, achieved_goal, desired_goal)")
+    stack = lambda get: np.stack([np.asarray(get(ep)) for ep in episodes])
+    infos = episodes[0].infos or {}
+    success = stack(lambda ep: ep.infos["is_success"][-1]) if "is_success" in infos else stack(lambda ep: ep.rewards[-1] == 0)
+    raw_meta = dataset.storage.metadata.get(MINARI_META_KEY)
+    env_id = json.loads(raw["env_spec"]).get("id") if isinstance(raw.get("env_spec"), str) else None
+    meta = json.loads(raw_meta) if raw_meta else {"format": "minari", **({"env_id": env_id} if env_id else {})}
+    data = {"obs": stack(lambda ep: ep.observations["observation"]),
+            "achieved_goal": stack(lambda ep: ep.observations["achieved_goal"]),
+            "desired_goal": stack(lambda ep: ep.observations["desired_goal"][:-1]),
+            "actions": stack(lambda ep: ep.actions), "success": success.astype(bool).reshape(len(episodes)),
+            "meta": np.array(json.dumps(meta))}
+    if all(k in infos for k in STATE_KEYS):
+        data.update({k: stack(lambda ep, k=k: ep.infos[k]) for k in STATE_KEYS})
+    return data
 
 
 def cache_path(gid: str, episodes: int) -> str:

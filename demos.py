@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+import demo_file
 import oe
 from demo_file import ARRAY_KEYS, DEMO_SEED, STATE_KEYS, Demos, cache_path, load, save  # noqa: F401 (used by callers)
 
@@ -255,6 +256,16 @@ def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:
     return np.where(met.any(axis=1), met.argmax(axis=1) + 1.0, np.nan)
 
 
+def to_minari(dataset_id: str, gid: str, demos: Demos) -> str:
+    """Write `demos` of env `gid` as a local Minari dataset, with the env's rewards and per-step
+    is_success (reward 0: the goal met, as first_success_steps counts it) beside the simulator states."""
+    env = oe.make_env(oe.Config(env=gid, demos="none"))
+    reward_fn = oe.goal_reward_fn(env)
+    goal_in_force = np.concatenate([demos.g[:, :1], demos.g], axis=1)     # at the reset, then after each step
+    is_success = reward_fn(demos.ag, goal_in_force) == 0
+    return demo_file.write_minari(dataset_id, demos, reward_fn(demos.ag[:, 1:], demos.g), is_success, env.spec)
+
+
 def ensure_cached(cfg: oe.Config):
     """Make the scripted demos that `--demos auto` reads (demo_file.cache_path) if they are not there yet."""
     gid = oe.env_id(cfg.env)
@@ -324,6 +335,10 @@ def main(argv=None) -> int:
                    "demonstrator to an .mp4 or .gif (border green on success, red on failure)")
     p.add_argument("--pictures", metavar="DIR", help="instead, PNGs of a FetchStack reset and of the demonstrator's "
                    "tower (seed 0 unless --seed)")
+    p.add_argument("--to-minari", metavar="NAME", help="write the demonstrations as the local Minari dataset NAME "
+                   "(train from it with oe.py --demos minari:NAME); with --out, the .npz too")
+    p.add_argument("--from", dest="source", metavar="FILE", help="with --to-minari: convert this demo file "
+                   "instead of recording")
     p.add_argument("--describe", metavar="FILE", help="instead, print a demo file's success rate and median "
                    "steps to success (for --env)")
     args = p.parse_args(argv)
@@ -343,21 +358,37 @@ def main(argv=None) -> int:
             raise oe.UsageError("--pictures draws a FetchStack reset and tower: give --env FetchStack1 ... FetchStack6")
         print("\n".join(stack_pictures(blocks, args.pictures, args.seed if args.seed != DEMO_SEED else 0)))
         return 0
-    if not args.out:
-        raise oe.UsageError("--out FILE is required (or --describe FILE or --video FILE)")
+    gid = oe.env_id(args.env)
+    if args.to_minari:
+        demo_file.new_minari_path(args.to_minari)      # refuse an existing name before any recording
+    if args.source:
+        if not args.to_minari:
+            raise oe.UsageError("--from FILE converts a demo file: give --to-minari NAME")
+        d = load(args.source, gid, oe.env_dims(oe.make_env(oe.Config(env=gid, demos="none"))))
+        path = to_minari(args.to_minari, gid, d)
+        print(f"{gid}: {len(d.u)} demonstrations of {args.source} -> Minari dataset {args.to_minari} ({path})")
+        return 0
+    if not args.out and not args.to_minari:
+        raise oe.UsageError("--out FILE or --to-minari NAME is required (or --describe FILE or --video FILE)")
     if args.episodes < 1:
         raise oe.UsageError("--episodes must be at least 1")
-    if os.path.exists(args.out) and not args.force:
+    if args.out and os.path.exists(args.out) and not args.force:
         raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
     if args.noise < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
         raise oe.UsageError("--noise and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
-    gid = oe.env_id(args.env)
     imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
     arrays, meta = record(gid, args.episodes, args.seed, keep_failures=args.keep_failures or args.success_rate < 1,
                           imperfect=imperfect)
-    save(args.out, arrays, meta)
+    written = []
+    if args.out:
+        save(args.out, arrays, meta)
+        written.append(args.out)
+    if args.to_minari:
+        d = Demos(arrays["obs"], arrays["achieved_goal"], arrays["desired_goal"], arrays["actions"], arrays["success"],
+                  {k: arrays[k] for k in STATE_KEYS}, meta)
+        written.append(f"Minari dataset {args.to_minari} ({to_minari(args.to_minari, gid, d)})")
     print(f"{gid}: demonstrator success {meta['demonstrator_success_rate']:.3f} "
-          f"({args.episodes} of {meta['attempts']} episodes kept) -> {args.out}")
+          f"({args.episodes} of {meta['attempts']} episodes kept) -> {', '.join(written)}")
     return 0
 
 

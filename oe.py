@@ -114,7 +114,7 @@ class Config:
     her_strategy: str = F("final", "final (the paper's: the episode's last achieved goal) or future")
     her_k: int = F(4, "k, relabelled goals per original one: a row is relabelled with prob k/(k+1) (HER: 4)")
     # demonstrations, Section IV
-    demos: str = F("auto", "demo file (.npz); 'auto' makes and caches scripted ones where a demonstrator "
+    demos: str = F("auto", "demo file (.npz) or minari:NAME (a local Minari dataset); 'auto' makes and caches scripted ones where a demonstrator "
                    "exists (FetchPickAndPlace, FetchPush, FetchStack); 'none' for none")
     n_demos: int = F(100, "demonstration episodes to use (paper: 100)")
     demo_rows: int = F(128, "N_D, rows of each minibatch taken from the demo buffer R_D (paper: 128)")

@@ -1,0 +1,108 @@
+"""Demonstrations travel as Minari datasets too: `python demos.py --to-minari NAME` writes one (with the
+simulator states that resets need), `python oe.py --demos minari:NAME` trains from it exactly as from
+the .npz, and a dataset without states trains only with --no-resets. Everything stays local: the
+datasets live under MINARI_DATASETS_PATH (a temporary folder here) and nothing is downloaded."""
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+import cli
+import demo_file
+import demos
+import oe
+
+PICK = "FetchPickAndPlace-v4"
+
+
+@pytest.fixture(autouse=True)
+def local_minari_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+
+
+@pytest.fixture(scope="module")
+def pick_file(tmp_path_factory):
+    path = str(tmp_path_factory.mktemp("demos") / "pick.npz")
+    demos.save(path, *demos.record(PICK, 3, seed=5))
+    return path
+
+
+def tiny(demos_source, **changes):
+    return oe.Config(**{**dict(env="FetchPickAndPlace", demos=demos_source, n_demos=3, epochs=1, cycles=2,
+                               optim_steps=3, batch_size=32, demo_rows=8, hidden=16, layers=1, test_episodes=1,
+                               reset_prob=0.5, seed=11, progress=False), **changes})
+
+
+def test_a_minari_copy_holds_exactly_the_demo_files_arrays_states_and_meta(pick_file):
+    dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    assert demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"]) == 0
+    npz, mini = demo_file.load(pick_file, PICK, dims), demo_file.load("minari:oe/pick-v0", PICK, dims)
+    for key in ("o", "ag", "g", "u", "success"):
+        np.testing.assert_array_equal(getattr(mini, key), getattr(npz, key))
+        assert getattr(mini, key).dtype == getattr(npz, key).dtype
+    for key in demo_file.STATE_KEYS:
+        np.testing.assert_array_equal(mini.states[key], npz.states[key])
+    assert mini.meta == npz.meta
+
+
+def test_the_minari_dataset_is_an_ordinary_one_with_rewards_and_per_step_success(pick_file):
+    import minari
+    demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"])
+    dataset = minari.load_dataset("oe/pick-v0")
+    episode = next(dataset.iterate_episodes())
+    T = demo_file.load(pick_file, PICK, oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace",
+                                                                           demos="none")))).u.shape[1]
+    assert dataset.total_episodes == 3 and len(episode) == T
+    assert episode.truncations[-1] and not episode.terminations.any()
+    assert set(np.unique(episode.rewards)) <= {-1.0, 0.0}
+    assert episode.infos["is_success"].shape == (T + 1,) and episode.infos["is_success"][-1]
+    assert dataset.spec.env_spec.id == PICK
+
+
+def test_training_from_the_minari_copy_sees_the_same_minibatches_as_from_the_npz(pick_file):
+    demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"])
+    runs = [oe.Run(tiny(source)) for source in (pick_file, "minari:oe/pick-v0")]
+    for run in runs:
+        run.train_epoch()           # rollouts with demo resets, normaliser, updates
+    batches = [oe.sample_minibatch(run.cfg, run.buffer, run.demo_buf, run.reward_fn, np.random.default_rng(0))
+               for run in runs]
+    for key in batches[0]:
+        np.testing.assert_array_equal(batches[0][key], batches[1][key])
+    for a, b in zip(runs[0].agent.actor.parameters(), runs[1].agent.actor.parameters()):
+        assert torch.equal(a, b)
+
+
+def test_a_dataset_without_simulator_states_trains_with_no_resets_and_is_refused_with_resets(pick_file):
+    dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    d = demo_file.load(pick_file, PICK, dims)
+    stateless = demo_file.Demos(d.o, d.ag, d.g, d.u, d.success, None, d.meta)
+    demos.to_minari("oe/stateless-v0", PICK, stateless)
+    oe.Run(tiny("minari:oe/stateless-v0", resets=False)).train_epoch()
+    with pytest.raises(oe.UsageError, match="no simulator states.*--no-resets"):
+        oe.Run(tiny("minari:oe/stateless-v0"))
+
+
+def test_missing_and_existing_names_and_another_envs_dataset_are_one_line_errors(pick_file, capsys, tmp_path):
+    assert cli.cli(demos.main, ["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"]) == 0
+    assert cli.cli(demos.main, ["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"]) == 2
+    assert "exists already" in capsys.readouterr().err
+    for args, words in [(["--env", "FetchPickAndPlace", "--demos", "minari:oe/none-v0"], "no local Minari dataset"),
+                        (["--env", "FetchPush", "--demos", "minari:oe/pick-v0"], "made on FetchPickAndPlace-v4")]:
+        assert cli.cli(cli.main, args + ["--epochs", "1", "--run-dir", str(tmp_path / "run")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert words in err and len(err.splitlines()) == 1, err
+
+
+def test_a_dataset_that_would_construct_its_env_to_be_read_is_refused(pick_file):
+    demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"])
+    meta_path = os.path.join(os.environ["MINARI_DATASETS_PATH"], "oe", "pick-v0", "data", "metadata.json")
+    with open(meta_path) as f:
+        meta = json.load(f)
+    del meta["observation_space"]           # Minari would gym.make the spec's entry point to recover it
+    with open(meta_path, "w") as f:
+        json.dump(meta, f)
+    dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    with pytest.raises(demo_file.DemoFileError, match="does not record its observation and action spaces"):
+        demo_file.load("minari:oe/pick-v0", PICK, dims)
