@@ -40,6 +40,29 @@ import oe
 import plot_results
 
 
+class Rows(list):
+    """The benchmark's (label, steps/s) rows. Each is announced on stderr as soon as it is measured, so
+    that a person waiting sees every stage go by (the table comes at the end)."""
+
+    def __init__(self, rows=()):
+        super().__init__()
+        self.t0 = time.time()
+        self += rows
+
+    def append(self, row):
+        super().append(row)
+        announce(self.t0, f"{row[0].strip()}: " + ("n/a" if row[1] is None else f"{row[1]:,.0f}/s"))
+
+    def __iadd__(self, rows):
+        for row in rows:
+            self.append(row)
+        return self
+
+
+def announce(t0: float, text: str):
+    print(f"  [{time.time() - t0:5.0f} s] {text}", file=sys.stderr, flush=True)
+
+
 def rate(fn, n: int, min_seconds: float) -> float:
     """Calls per second of fn(), repeated in rounds of n until min_seconds have passed."""
     fn()                                              # warm-up
@@ -104,7 +127,7 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
     env = oe.make_env(cfg)
     steps_per_rollout = len(run.envs) * dims["T"]
     physics, env_rate = physics_and_env_rates(env, seconds)
-    rows = [("(a) physics floor (mj_step x substeps)", physics), ("(b) env step through Gymnasium", env_rate)]
+    rows = Rows([("(a) physics floor (mj_step x substeps)", physics), ("(b) env step through Gymnasium", env_rate)])
 
     actions = run.rng.uniform(-1, 1, (dims["T"], dims["u"])).astype(np.float32)
 
@@ -188,9 +211,10 @@ def training_rate(argv: list[str], processes: int, epochs: int) -> float:
 def worker_scaling(argv: list[str], workers: int, epochs: int) -> str:
     """Env steps per second of `workers` torchrun workers against one process, same flags."""
     lines = ["| processes | env steps/s (all workers) | speed-up |", "|---:|---:|---:|"]
-    base = None
+    base, t0 = None, time.time()
     for n in (1, workers):
         value = training_rate(argv, n, epochs)
+        announce(t0, f"{n} process(es): {value:,.0f} env steps/s")
         base = base or value
         lines.append(f"| {n} | {value:,.0f} | {value / base:.2f} |")
     return "\n".join(lines)
@@ -210,6 +234,7 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
     lines = ["(e) one optimisation step, FetchPickAndPlace's sizes, 3x256, 1 torch thread", "",
              "| batch | plain fp32 eager | plain bf16 autocast | oe.py fp32 | oe.py bf16 | oe.py bf16 / plain fp32 |",
              "|---:|---:|---:|---:|---:|---:|"]
+    t0 = time.time()
     n_demos = 100 if demos == "auto" else len(np.load(demos)["success"])
     cfg = oe.Config(env="FetchPickAndPlace", demos=demos, n_demos=n_demos, run_dir="/tmp/oe-benchmark",
                     progress=False, torch_threads=threads)
@@ -235,13 +260,17 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
             ms[f"plain {precision}"] = 1000 / rate(plain_step, 5, seconds)
         lines.append(f"| {batch_size} | {ms['plain fp32']:.1f} ms | {ms['plain bf16']:.1f} ms | {ms['oe fp32']:.1f} ms "
                      f"| {ms['oe bf16']:.1f} ms | {ms['plain fp32'] / ms['oe bf16']:.2f}x |")
+        announce(t0, f"(e) batch {batch_size}: " + ", ".join(f"{k} {v:.1f} ms" for k, v in ms.items()))
     lines += ["", f"(d) training env steps/s, the paper's method, {cycles} cycles per epoch, {epochs} epochs (the "
               f"first left out), 1 torch thread per process", "",
               f"| env | precision | 1 process | {workers} workers | {workers} workers / 1 |", "|---|---|---:|---:|---:|"]
     for env in envs:
         for precision in PRECISIONS:
             flags = ["--env", env, "--precision", precision, "--cycles", str(cycles), "--torch-threads", str(threads)]
-            one, many = training_rate(flags, 1, epochs), training_rate(flags, workers, epochs)
+            one = training_rate(flags, 1, epochs)
+            announce(t0, f"(d) {env} {precision}, 1 process: {one:,.0f} env steps/s")
+            many = training_rate(flags, workers, epochs)
+            announce(t0, f"(d) {env} {precision}, {workers} workers: {many:,.0f} env steps/s")
             lines.append(f"| {env} | {precision} | {one:,.0f} | {many:,.0f} | {many / one:.2f}x |")
     machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, native bf16 matmuls: "
                f"{oe.native_bf16_matmuls()}, python {platform.python_version()}, torch {torch.__version__}, "
@@ -289,9 +318,11 @@ def env_rates(names, seconds: float) -> str:
     """Step rate of each env through Gymnasium beside its physics alone (mj_step x substeps) on the same
     states; the best ratio of 3 measurements."""
     lines = ["| env | physics (mj_step x substeps) /s | env step /s | env / physics |", "|---|---:|---:|---:|"]
+    t0 = time.time()
     for name in names:
         env = oe.make_env(oe.Config(env=name, demos="none"))
         phys, step = max((physics_and_env_rates(env, seconds) for _ in range(3)), key=lambda r: r[1] / r[0])
+        announce(t0, f"{oe.env_id(name)}: physics {phys:,.0f}/s, env {step:,.0f}/s")
         lines.append(f"| {oe.env_id(name)} | {phys:,.0f} | {step:,.0f} | {step / phys:.2f} |")
     return "\n".join(lines)
 
@@ -323,41 +354,30 @@ def main(argv=None) -> int:
                    "per precision beside the plain fp32 update, and training env steps/s of FetchPickAndPlace "
                    "and FetchStack2 in each precision, 1 process and 2 workers")
     args = p.parse_args(argv)
+    t0 = time.time()
     if args.speed:
-        cycles = getattr(args, "cycles", 10)
-        text = speed_table(args.seconds, 2, args.scaling_epochs, cycles, getattr(args, "torch_threads", 1))
-        print(text)
-        if args.out:
-            with open(args.out, "w") as f:
-                f.write(text + "\n")
-        return 0
-    if args.workers:
+        text = speed_table(args.seconds, 2, args.scaling_epochs, getattr(args, "cycles", 10),
+                           getattr(args, "torch_threads", 1))
+    elif args.workers:
         if args.workers < 2 or args.scaling_epochs < 3:
             raise oe.UsageError("--workers must be at least 2 and --scaling-epochs at least 3")
         passed = list(argv if argv is not None else sys.argv[1:])
         text = worker_scaling(strip_benchmark_flags(passed), args.workers, args.scaling_epochs)
-        print(text)
-        if args.out:
-            with open(args.out, "w") as f:
-                f.write(text + "\n")
-        return 0
-    if args.env_rates:
+    elif args.env_rates:
         text = env_rates(["FetchPickAndPlace", "FetchStack1", "FetchStack2", "FetchStack3", "FetchStack6"],
                          args.seconds)
-        print(text)
-        if args.out:
-            with open(args.out, "w") as f:
-                f.write(text + "\n")
-        return 0
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(oe.Config) if hasattr(args, f.name)}
-    given.setdefault("run_dir", "/tmp/oe-benchmark")
-    cfg = cli.config_from_args(given)
-    rows = measure(cfg, args.seconds)
-    text = table(cfg, rows, rows[0][1])
+    else:
+        given = {f.name: getattr(args, f.name) for f in dataclasses.fields(oe.Config) if hasattr(args, f.name)}
+        given.setdefault("run_dir", "/tmp/oe-benchmark")
+        cfg = cli.config_from_args(given)
+        rows = measure(cfg, args.seconds)
+        text = table(cfg, rows, rows[0][1])
     print(text)
     if args.out:
         with open(args.out, "w") as f:
             f.write(text + "\n")
+    print(f"benchmark: done in {time.time() - t0:.0f} s" + (f", table written to {args.out}" if args.out else ""),
+          file=sys.stderr)
     return 0
 
 

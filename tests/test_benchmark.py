@@ -16,7 +16,15 @@ def test_the_benchmark_table_has_every_row_including_the_demo_mechanisms_cost(tm
                 "plain eager-PyTorch DDPG update, batch 1024", "(f) step with demo rows", "demo mechanisms add",
                 "peak memory"):
         assert row in table, row
-    assert table in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert table in captured.out
+    # while it measures, a line per stage (with the time so far) on stderr, and a closing line
+    stages = "\n".join(line for line in captured.err.splitlines() if line.strip().startswith("["))
+    assert stages.startswith("  [") and "(a) physics floor" in stages.splitlines()[0]
+    for row in ("(b) env episodes", "(c) oe.py rollout loop", "(d) training", "(e) one optimisation step, batch 1024",
+                "(f) step with demo rows"):
+        assert row in stages, row
+    assert captured.err.strip().splitlines()[-1].startswith("benchmark: done in")
 
 
 def test_the_worker_comparison_passes_on_only_oe_flags():
