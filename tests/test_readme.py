@@ -38,6 +38,25 @@ def test_the_quick_start_is_the_install_and_test_command_that_ci_runs():
     assert "pip install -r requirements.txt" in ci and "\npytest" in ci
 
 
+def test_the_results_table_is_the_one_results_claims_py_makes_from_the_committed_curves():
+    sys.path.insert(0, os.path.join(ROOT, "results"))
+    import claims
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    table = readme.split("<!-- results-table -->\n")[1].split("<!-- /results-table -->")[0].strip()
+    assert table == claims.table(), "refresh the README's results table: python results/claims.py"
+
+
+def test_every_relative_link_of_the_readme_and_its_pages_names_a_file_that_exists():
+    broken = []
+    for page in ("README.md", "docs/usage.md", "docs/speed.md", "docs/fetch_stack.md", "results/README.md"):
+        text = open(os.path.join(ROOT, page)).read()
+        for target in re.findall(r"\]\(([^)#\s]+)", text):
+            if not target.startswith("http") and not os.path.exists(
+                    os.path.join(ROOT, os.path.dirname(page), target)):
+                broken.append(f"{page}: {target}")
+    assert not broken, broken
+
+
 def rewrite_line_ranges():
     """`python tests/test_readme.py`: bring the README's line ranges up to date with oe.py."""
     path = os.path.join(ROOT, "README.md")

@@ -1,0 +1,75 @@
+"""The README's results table, from the committed curves: each of the paper's claims as a difference of
+final success (the mean of a run's last 5 evaluations) between two variants, with the interquartile
+mean over seeds and its 95% stratified bootstrap interval (plot_results.bootstrap_ci).
+
+    python results/claims.py            # prints the markdown table that the README's Results holds
+
+"A beats B" holds where the interval lies above 0. With 2-3 seeds an interval is wide, and says so.
+"""
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import plot_results  # noqa: E402
+
+# (claim, task, folder A/variant, folder B/variant or a fixed level with its label, the detail's link)
+ROWS = [
+    ("1. speed-up over RL", "FetchPickAndPlace, 100k steps", "pick_and_place/oe", "pick_and_place/her",
+     "results/README.md#pick-and-place"),
+    ("1. speed-up over RL", "FetchStack2, 500k steps", "stack2/oe", "stack2/her", "results/README.md#stacking"),
+    ("2. beats BC alone", "FetchPickAndPlace, perfect demos", "pick_and_place/oe", "pick_and_place/bc-only",
+     "results/README.md#pick-and-place"),
+    ("2. beats BC alone", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/bc-only",
+     "results/README.md#imperfect-demonstrations"),
+    ("2. beats BC alone", "FetchStack2, perfect demos", "stack2/oe", "stack2/bc-only", "results/README.md#stacking"),
+    ("3. beats the demonstrator", "FetchPickAndPlace, imperfect demos", "imperfect/oe", ("demonstrator", 0.44),
+     "results/README.md#imperfect-demonstrations"),
+    ("3. (the Q-filter's part)", "FetchPickAndPlace, imperfect demos", "imperfect/no-qfilter", ("demonstrator", 0.44),
+     "results/README.md#imperfect-demonstrations"),
+    ("3. beats the demonstrator", "FetchStack2, imperfect demos", "stack2_imperfect/oe", ("demonstrator", 0.49),
+     "results/README.md#stacking-from-imperfect-demos"),
+    ("Q-filter ablation", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/no-qfilter",
+     "results/README.md#imperfect-demonstrations"),
+    ("Q-filter ablation", "FetchStack2, perfect demos", "stack2/oe", "stack2/no-qfilter", "results/README.md#stacking"),
+    ("HER paper, Fig. 1", "bit-flipping, n = 20, DQN", "bitflip_fig1/n20-final", "bitflip_fig1/n20-no-her",
+     "results/bitflip_fig1/summary.md"),
+    ("bf16 learns as fp32", "FetchPickAndPlace, 100k steps", "pick_and_place_bf16/oe", "pick_and_place/oe",
+     "results/pick_and_place_bf16/README.md"),
+]
+
+
+SPEED_TARGET = 0.5
+
+
+def runs(spec: str) -> dict:
+    folder, variant = spec.split("/")
+    return plot_results.load(os.path.join(HERE, folder))[variant]
+
+
+def row(claim, task, a, b, link) -> str:
+    fa = plot_results.final_success(runs(a))
+    if isinstance(b, tuple):
+        label, level = b
+        point, lo, hi = plot_results.bootstrap_ci([fa])
+        return (f"| {claim} | {task} | `{a}` ({len(fa)} seeds) vs the {label} ({level:.2f}) | "
+                f"{point:.2f} [{lo:.2f}, {hi:.2f}] vs {level:.2f} | [details]({link}) |")
+    fb = plot_results.final_success(runs(b))
+    point, lo, hi = plot_results.bootstrap_ci([fa, fb])
+    speed = ""
+    if claim.startswith("1."):      # the claim is about speed: the median env steps to a 0.5 success (5-eval mean)
+        (sa, a_bound), (sb, b_bound) = (plot_results.steps_to(runs(v), SPEED_TARGET) for v in (a, b))
+        speed = (f"; env steps to {SPEED_TARGET}: {'> ' * a_bound}{sa / 1000:.0f}k vs {'> ' * b_bound}{sb / 1000:.0f}k"
+                 + ("" if a_bound else f" ({'> ' * b_bound}{sb / sa:.0f}x)"))
+    return (f"| {claim} | {task} | `{a}` − `{b}` ({len(fa)} vs {len(fb)} seeds) | "
+            f"{point:+.2f} [{lo:+.2f}, {hi:+.2f}]{speed} | [details]({link}) |")
+
+
+def table() -> str:
+    lines = ["| claim | task | comparison | final success, IQM difference [95% CI] | |", "|---|---|---|---:|---|"]
+    return "\n".join(lines + [row(*r) for r in ROWS])
+
+
+if __name__ == "__main__":
+    print(table())
