@@ -69,7 +69,8 @@ def config_from_args(given: dict) -> Config:
     if not 0.0 <= cfg.reset_prob <= 1.0:
         raise UsageError(f"--reset-prob must be in [0, 1], got {cfg.reset_prob}")
     if not cfg.uses_demos:
-        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept")
+        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept",
+                                        "qfilter_margin")
                       if n in given]
         if demo_flags:
             raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
@@ -81,6 +82,9 @@ def config_from_args(given: dict) -> Config:
     if cfg.bc_mean_kept and not (cfg.bc and cfg.qfilter) or cfg.bc_mean_kept and cfg.bc_only:
         raise UsageError("--bc-mean-kept averages the BC loss over the rows the Q-filter keeps; it needs --bc and "
                          "--qfilter (and a critic: not --bc-only)")
+    if cfg.qfilter_margin < 0 or cfg.qfilter_margin and not (cfg.bc and cfg.qfilter) or cfg.qfilter_margin and cfg.bc_only:
+        raise UsageError("--qfilter-margin widens the Q-filter: it must be >= 0 and needs --bc and --qfilter "
+                         "(and a critic: not --bc-only)")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
     if cfg.bc_only:

@@ -125,6 +125,9 @@ class Config:
     bc_mean_kept: bool = F(False, "beyond the paper: L_BC is the mean over the demo rows the Q-filter keeps, "
                            "not the paper's sum with lambda2 = 1/N_D, so BC keeps its strength when the filter "
                            "drops most rows (as some other ports do)")
+    qfilter_margin: float = F(0.0, "beyond the paper: keep a demo row's BC term unless Q(s,pi(s)) beats Q(s,a_demo) "
+                              "by more than this many RMS Bellman errors of the critic on the batch's demo rows "
+                              "(0: the paper's filter), so that the filter does not decide on the critic's noise")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
     bc_only: bool = F(False, "behaviour cloning alone, the paper's BC baseline: the actor regresses on the demo "
                       "actions; no critic, no reward, no relabelling, no Q-filter, no resets")
@@ -184,7 +187,8 @@ class Config:
                 return "her-dqn" if dqn else "her"
             return "dqn" if dqn else "ddpg"
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
-        return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "")
+        return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "") + \
+            (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "")
 
 
 def native_bf16_matmuls() -> bool:
@@ -515,10 +519,12 @@ def critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return torch.mean(torch.square(q - y))
 
 
-def q_filter_mask(q_demo: torch.Tensor, q_pi: torch.Tensor) -> torch.Tensor:
+def q_filter_mask(q_demo: torch.Tensor, q_pi: torch.Tensor, margin=0.0) -> torch.Tensor:
     """1[Q(s_i, a_i) > Q(s_i, pi(s_i))], row by row (Section IV-C): the demonstrator's action is
-    cloned only where the critic judges it better than the actor's own."""
-    return q_demo > q_pi
+    cloned only where the critic judges it better than the actor's own. Beyond the paper
+    (--qfilter-margin k): 1[Q(s_i, a_i) + k sigma_D > Q(s_i, pi(s_i))], sigma_D the critic's RMS Bellman
+    error on the demo rows, so that a demo action is dropped only where the critic is surer than its error."""
+    return q_demo + margin > q_pi
 
 
 def bc_loss(pi: torch.Tensor, a: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
@@ -630,7 +636,8 @@ class Agent:
 
         y = self.bellman_target(x2, r)
         with self.autocast():
-            l_q = critic_loss(self.critic(x, a), y)
+            q_sa = self.critic(x, a)
+            l_q = critic_loss(q_sa, y)
         self.critic_opt.zero_grad(set_to_none=True)
         l_q.backward()
         allreduce_grads(self.critic)
@@ -643,7 +650,9 @@ class Agent:
             # critic; no gradient reaches the critic or the demo actions, only pi
             q_both = self.critic(torch.cat([x, x[d]]), torch.cat([pi, a[d]]))
         q_pi, q_demo = q_both[:n], q_both[n:].detach()
-        mask_q = q_filter_mask(q_demo, q_pi[d].detach()) if cfg.qfilter else \
+        # --qfilter-margin: in units of sigma_D, the RMS Bellman error of the (pre-step) critic on the demo rows
+        margin = cfg.qfilter_margin * critic_loss(q_sa[d].detach(), y[d]).sqrt() if cfg.qfilter_margin else 0.0
+        mask_q = q_filter_mask(q_demo, q_pi[d].detach(), margin) if cfg.qfilter else \
             torch.ones_like(q_demo, dtype=torch.bool)
         keep = torch.cat([torch.zeros(n - n_demo, dtype=torch.bool, device=self.device), mask_q])
         l_bc = bc_loss(pi, a, keep)

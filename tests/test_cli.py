@@ -159,6 +159,8 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--env", "FetchReach", "--reward", "step"], ["--reward", "FetchStack"]),
     (["--her-strategy", "past"], ["--her-strategy"]),
     (["--no-qfilter", "--bc-mean-kept"], ["--bc-mean-kept", "--qfilter"]),
+    (["--no-qfilter", "--qfilter-margin", "1"], ["--qfilter-margin", "--qfilter"]),
+    (["--qfilter-margin", "-0.5"], ["--qfilter-margin", ">= 0"]),
     (["--env", "FetchReach", "--no-discrete-bitflip"], ["--discrete-bitflip", "BitFlip"]),
     (["--env", "BitFlip", "--demos", "some.npz"], ["DQN", "--no-discrete-bitflip"]),
     (["--env", "FetchReach", "--bc-mean-kept"], ["--bc-mean-kept", "demonstrations"]),

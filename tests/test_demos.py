@@ -337,6 +337,33 @@ def test_noisy_slow_and_roundabout_demonstrations_differ_from_the_clean_ones():
     assert np.abs(slow["actions"][..., :3]).max() <= 0.5 + 1e-6
 
 
+def test_the_q_filter_margin_keeps_a_demo_action_unless_the_policy_wins_by_more_than_k_rms_bellman_errors(
+        monkeypatch):
+    """Beyond the paper (--qfilter-margin k): mask = Q(s, a_D) + k sigma_D > Q(s, pi(s)), sigma_D the RMS
+    of Q(s, a) - y over the batch's demo rows before the critic's step; k = 0 is the paper's filter."""
+    q_demo, q_pi = torch.tensor([-1.0, -1.0, -1.0]), torch.tensor([-1.1, -0.95, -0.5])
+    assert oe.q_filter_mask(q_demo, q_pi).tolist() == oe.q_filter_mask(q_demo, q_pi, 0.0).tolist() == [True, False, False]
+    assert oe.q_filter_mask(q_demo, q_pi, 0.1).tolist() == [True, True, False]
+    seen = {}
+
+    def recording_mask(q_demo, q_pi, margin=0.0):
+        seen["margin"] = margin
+        return q_demo + margin > q_pi
+    monkeypatch.setattr(oe, "q_filter_mask", recording_mask)
+    batch = mixed_batch()
+    d = batch["is_demo"]
+    for k in (0.0, 2.0):
+        cfg, agent = agent_pair(bc=True, qfilter=True, qfilter_margin=k)
+        probe = copy.deepcopy(agent)
+        agent.update(batch)
+        with torch.no_grad():
+            x, x2 = probe.inputs(batch["o"][d], batch["g"][d]), probe.inputs(batch["o2"][d], batch["g"][d])
+            y = probe.bellman_target(x2, torch.from_numpy(batch["r"][d]))
+            rms = torch.sqrt(torch.mean(torch.square(probe.critic(x, torch.from_numpy(batch["u"][d])) - y)))
+        assert float(seen["margin"]) == pytest.approx(k * rms.item(), rel=1e-5)
+    assert oe.Config(qfilter_margin=1.0, demos="x.npz").method_name() == "oe-qmargin1"
+
+
 def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keeps(monkeypatch):
     """Beyond the paper (--bc-mean-kept): the actor's BC gradient is grad mean_{kept} ||pi - a||^2,
     whatever fraction the filter keeps; the paper's form is lambda2 * grad sum_{kept}."""
@@ -344,7 +371,7 @@ def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keep
     n_demo = int(batch["is_demo"].sum())
     fixed = torch.zeros(n_demo, dtype=torch.bool)
     fixed[:5] = True                                   # the filter keeps 5 of the 16 demo rows
-    monkeypatch.setattr(oe, "q_filter_mask", lambda q_demo, q_pi: fixed)
+    monkeypatch.setattr(oe, "q_filter_mask", lambda q_demo, q_pi, margin=0.0: fixed)
     cfg, mean_kept = agent_pair(bc=True, qfilter=True, bc_mean_kept=True)
     no_bc = copy.deepcopy(mean_kept)
     no_bc.cfg = dataclasses_replace(cfg, bc=False, bc_mean_kept=False)
