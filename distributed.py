@@ -27,11 +27,11 @@ def world() -> tuple[int, int]:
     return 0, 1
 
 
-def allreduce_grads(net: nn.Module):
-    """Average gradients over workers, in one flat all-reduce."""
+def allreduce_grads(*nets: nn.Module):
+    """Average the gradients of nets over workers, in one flat all-reduce (one meeting of the workers)."""
     n = world()[1]
     if n > 1:
-        grads = [p.grad for p in net.parameters()]
+        grads = [p.grad for net in nets for p in net.parameters()]
         flat = torch.cat([g.flatten() for g in grads])
         torch.distributed.all_reduce(flat)
         flat /= n

@@ -568,6 +568,7 @@ class Agent:
         # fused Adam: one kernel for all of a net's parameters instead of several ops per tensor
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
+        self.actor_step_pending = False     # update(..., defer_actor_step=True) left an actor step to apply
         self.refresh_acting_weights()
 
     def refresh_acting_weights(self):
@@ -621,11 +622,17 @@ class Agent:
             u[random] = rng.uniform(-1.0, 1.0, (int(random.sum()), u.shape[1]))
         return u.astype(np.float32)
 
-    def update(self, batch: dict) -> dict:
+    def update(self, batch: dict, defer_actor_step: bool = False) -> dict:
         """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC.
 
         Under --precision bf16 the forward and backward passes run in autocast: the hidden layers'
-        matmuls in bfloat16, everything else (output layers, y, the losses, Adam) in fp32."""
+        matmuls in bfloat16, everything else (output layers, y, the losses, Adam) in fp32.
+
+        defer_actor_step (workers): the actor's gradient is averaged and applied at the start of the next
+        update, in the same all-reduce as that update's critic gradient, so that workers meet once per
+        update, not twice. The numbers are those of the plain order: the critic's loss depends on the
+        actor only through the target actor, so the next critic gradient is the same before or after
+        this actor step. finish_updates() applies the last one."""
         cfg = self.cfg
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"]), self.tensor(batch["r"])
@@ -640,7 +647,10 @@ class Agent:
             l_q = critic_loss(q_sa, y)
         self.critic_opt.zero_grad(set_to_none=True)
         l_q.backward()
-        allreduce_grads(self.critic)
+        allreduce_grads(self.critic, *([self.actor] if self.actor_step_pending else []))
+        if self.actor_step_pending:
+            self.actor_opt.step()
+            self.actor_step_pending = False
         self.critic_opt.step()
 
         self.critic.requires_grad_(False)       # the actor's loss moves the actor only
@@ -660,15 +670,24 @@ class Agent:
         l_pi = actor_loss(q_pi, pi, l_bc * n_demo / keep.sum().clamp(min=1) if cfg.bc_mean_kept else l_bc, cfg)
         self.actor_opt.zero_grad(set_to_none=True)
         l_pi.backward()
-        allreduce_grads(self.actor)
-        self.actor_opt.step()
         self.critic.requires_grad_(True)
+        if defer_actor_step:
+            self.actor_step_pending = True
+        else:
+            self.finish_updates(pending=True)
 
         stats = {"critic_loss": l_q.item(), "actor_loss": l_pi.item(), "q_pi": q_pi.mean().item()}
         if n_demo:
             stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=mask_q.float().mean().item(),
                          q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
         return stats
+
+    def finish_updates(self, pending: bool | None = None):
+        """Average and apply an actor gradient that update(..., defer_actor_step=True) left pending."""
+        if pending or self.actor_step_pending:
+            allreduce_grads(self.actor)
+            self.actor_opt.step()
+            self.actor_step_pending = False
 
     @torch.no_grad()
     def bellman_target(self, x2: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
@@ -732,6 +751,9 @@ class DQNAgent(Agent):
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
 
+    def finish_updates(self, pending: bool | None = None):
+        """One network, one all-reduce per update already: nothing is ever pending."""
+
     def acting_net(self) -> nn.Sequential:
         return self.q
 
@@ -745,7 +767,7 @@ class DQNAgent(Agent):
             a[random] = rng.integers(0, q.shape[1], int(random.sum()))
         return a[:, None].astype(np.float32)
 
-    def update(self, batch: dict) -> dict:
+    def update(self, batch: dict, defer_actor_step: bool = False) -> dict:
         """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a')."""
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"][:, 0]).long(), self.tensor(batch["r"])
@@ -915,8 +937,9 @@ class Run:
                 ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
             for _ in range(cfg.optim_steps):
                 batch = sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng)
-                stats.append(self.agent.update(batch))
+                stats.append(self.agent.update(batch, defer_actor_step=self.world > 1))
                 self.optim_steps += 1
+            self.agent.finish_updates()
             self.agent.update_targets()
             self.agent.refresh_acting_weights()
         test_success = evaluate(self.eval_envs, self.agent, dims, cfg.test_episodes, self.rng)
