@@ -18,8 +18,10 @@ out=$repo/results/$group/$variant
 mkdir -p "$out"
 cmd="$launch oe.py $* --seed $seed --no-progress"
 start=$(date -u +%FT%TZ); t0=$(date +%s)
+# a resume runs to the --epochs the command asks for (so a finished run can be extended)
+epochs=$(printf '%s\n' "$@" | grep -A1 -x -- --epochs | tail -n +2 | head -1)
 if [ -f "$dir/checkpoint.pt" ]; then
-  (cd "$snap" && $launch oe.py --resume "$dir" --no-progress)
+  (cd "$snap" && $launch oe.py --resume "$dir" ${epochs:+--epochs "$epochs"} --no-progress)
 else
   (cd "$snap" && $launch oe.py "$@" --seed "$seed" --run-dir "$dir" --no-progress)
 fi
