@@ -89,12 +89,14 @@ BOOTSTRAP_REPS = 10_000      # resamples of the seeds for each interval
 CONFIDENCE = 0.95
 
 
-def iqm(x) -> float:
+def iqm(x, axis: int = -1):
     """Interquartile mean: the mean of the middle 50% of the values (rliable's aggregate; with fewer
-    than 4 seeds nothing is trimmed and it is the mean)."""
-    x = np.sort(np.asarray(x, float))
-    cut = int(0.25 * len(x))
-    return float(x[cut:len(x) - cut].mean())
+    than 4 seeds nothing is trimmed and it is the mean); along `axis` for many samples at once."""
+    x = np.sort(np.asarray(x, float), axis=axis)
+    n = x.shape[axis]
+    cut = int(0.25 * n)
+    kept = np.take(x, np.arange(cut, n - cut), axis=axis).mean(axis=axis)
+    return float(kept) if np.ndim(kept) == 0 else kept
 
 
 def bootstrap_ci(groups: list, stat=iqm, reps: int = BOOTSTRAP_REPS, confidence: float = CONFIDENCE,
@@ -102,15 +104,16 @@ def bootstrap_ci(groups: list, stat=iqm, reps: int = BOOTSTRAP_REPS, confidence:
     """(statistic, low, high): the percentile bootstrap interval of stat over seeds. With one group,
     stat(values); with two, stat(a) - stat(b), each group resampled on its own (the stratified
     bootstrap of rliable, one stratum per variant). Written here in numpy rather than taking rliable
-    and its dependencies for these few lines; with 2-3 seeds an interval is wide, and honest about it."""
+    and its dependencies for these few lines; with 2-3 seeds an interval is wide, and honest about it.
+    stat takes an axis (iqm, np.median, np.mean do): all resamples are drawn and reduced at once."""
     rng = np.random.default_rng(seed)
     groups = [np.asarray(g, float) for g in groups]
 
-    def value(gs):
-        return stat(gs[0]) - stat(gs[1]) if len(gs) == 2 else stat(gs[0])
-    resampled = np.array([value([g[rng.integers(0, len(g), len(g))] for g in groups]) for _ in range(reps)])
+    def value(gs, axis=-1):
+        return stat(gs[0], axis=axis) - stat(gs[1], axis=axis) if len(gs) == 2 else stat(gs[0], axis=axis)
+    resampled = value([g[rng.integers(0, len(g), (reps, len(g)))] for g in groups])
     tail = 100 * (1 - confidence) / 2
-    return value(groups), float(np.percentile(resampled, tail)), float(np.percentile(resampled, 100 - tail))
+    return float(value(groups)), float(np.percentile(resampled, tail)), float(np.percentile(resampled, 100 - tail))
 
 
 def final_success(runs: dict) -> list:
