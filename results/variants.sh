@@ -7,6 +7,7 @@ variant_flags() {
     no-qfilter) flags="--no-qfilter" ;;
     no-resets) flags="--no-resets" ;;
     bc-only) flags="--bc-only" ;;
+    qfilter-margin1) flags="--qfilter-margin 1" ;;     # beyond the paper: the noise-aware Q-filter
     *) echo "unknown variant $1" >&2; exit 2 ;;
   esac
 }
