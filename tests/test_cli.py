@@ -191,8 +191,8 @@ def test_a_loss_that_turns_nan_stops_the_run_naming_epoch_and_quantity_and_keeps
     before = open(os.path.join(d, oe.CHECKPOINT), "rb").read()
     real_update = oe.Agent.update
 
-    def diverging(self, batch):
-        stats = real_update(self, batch)
+    def diverging(self, batch, **kw):
+        stats = real_update(self, batch, **kw)
         return {**stats, "critic_loss": float("nan")}
     monkeypatch.setattr(oe.Agent, "update", diverging)
     assert cli.cli(argv=["--resume", d, "--epochs", "3"]) == 1
@@ -205,8 +205,8 @@ def test_a_loss_that_turns_nan_stops_the_run_naming_epoch_and_quantity_and_keeps
 def test_a_parameter_that_turns_inf_stops_the_run_naming_it(tmp_path, monkeypatch, capsys):
     real_update = oe.Agent.update
 
-    def poisoning(self, batch):
-        stats = real_update(self, batch)
+    def poisoning(self, batch, **kw):
+        stats = real_update(self, batch, **kw)
         with torch.no_grad():
             self.actor.net[0].weight[0, 0] = float("inf")
         return {k: 0.0 for k in stats}           # losses that look fine: the parameter itself is checked
