@@ -24,22 +24,13 @@ Equations, in the paper's notation (s includes the goal g):
   resets  with probability reset_prob a training episode starts in a state s_i of a demonstration,
           with that demonstration's final achieved goal as its goal                          (IV-D)
 
-Deviations from the paper, and why:
-  - Target clipping to [r_min/(1-gamma), 0] and an L2 penalty on the actor's actions, both from the HER
-    code: rewards are in [r_min, 0], so every true return lies in that interval (r_min = -1 for the
-    sparse rewards, -N for FetchStack's step reward).
-  - Observations and goals are normalised by running statistics and clipped (HER code).
-  - L_BC is a sum over the N_D demo rows, as the paper writes it, and lambda2 = 1/N_D, so that in
-    effect it is the mean over demo rows; lambda1 = 0.001 scales the RL term (OpenAI baselines).
-  - Demo transitions are goal-relabelled by HER like the agent's (as OpenAI baselines does): the
-    critic learns from them for many goals. With `final` on a successful demonstration the new goal
-    is within the success threshold of the old one, so the BC targets stay sensible.
-  - Demo resets (never implemented in baselines) use reset_prob = 0.25, our choice: see Config.
-  - Demonstrations come from scripted demonstrators (demos.py), not from people in VR.
+Deviations from the paper and the choices it leaves open (target clipping, the normaliser, L_BC as a
+sum with lambda2 = 1/N_D, HER on demo rows, reset_prob = 0.25, scripted demonstrators, DQN for the
+discrete bit-flipping toy) are listed, with their reasons, in the README; each is cited where it is coded.
 
-Run:  python oe.py --env BitFlip --n-bits 10 --her-strategy future   (DDPG + HER on the toy)
-      python oe.py                                  (the paper's method on FetchPickAndPlace)
+Run:  python oe.py                                  (the paper's method on FetchPickAndPlace)
       python oe.py --env FetchPickAndPlace --demos none      (HER alone)
+      python oe.py --env BitFlip --n-bits 15 --hidden 256 --layers 1 --epochs 12   (DQN + HER on the toy)
 """
 from __future__ import annotations
 
