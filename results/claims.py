@@ -35,6 +35,8 @@ ROWS = [
     ("Q-filter ablation", "FetchStack2, perfect demos", "stack2/oe", "stack2/no-qfilter", "results/README.md#stacking"),
     ("HER paper, Fig. 1", "bit-flipping, n = 20, DQN", "bitflip_fig1/n20-final", "bitflip_fig1/n20-no-her",
      "results/bitflip_fig1/summary.md"),
+    ("HER paper, Fig. 1", "bit-flipping, n = 40, DQN", "bitflip_fig1/n40-final", "bitflip_fig1/n40-no-her",
+     "results/bitflip_fig1/summary.md"),
     ("bf16 learns as fp32", "FetchPickAndPlace, 100k steps", "pick_and_place_bf16/oe", "pick_and_place/oe",
      "results/pick_and_place_bf16/README.md"),
 ]
