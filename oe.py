@@ -559,7 +559,6 @@ class Agent:
         # fused Adam: one kernel for all of a net's parameters instead of several ops per tensor
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
-        self.actor_step_pending = False     # update(..., defer_actor_step=True) left an actor step to apply
         self.refresh_acting_weights()
 
     def refresh_acting_weights(self):
@@ -662,10 +661,9 @@ class Agent:
         self.actor_opt.zero_grad(set_to_none=True)
         l_pi.backward()
         self.critic.requires_grad_(True)
-        if defer_actor_step:
-            self.actor_step_pending = True
-        else:
-            self.finish_updates(pending=True)
+        self.actor_step_pending = True
+        if not defer_actor_step:
+            self.finish_updates()
 
         stats = {"critic_loss": l_q.item(), "actor_loss": l_pi.item(), "q_pi": q_pi.mean().item()}
         if n_demo:
@@ -673,9 +671,11 @@ class Agent:
                          q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
         return stats
 
-    def finish_updates(self, pending: bool | None = None):
+    actor_step_pending = False      # an actor gradient that update(..., defer_actor_step=True) has not applied
+
+    def finish_updates(self):
         """Average and apply an actor gradient that update(..., defer_actor_step=True) left pending."""
-        if pending or self.actor_step_pending:
+        if self.actor_step_pending:
             allreduce_grads(self.actor)
             self.actor_opt.step()
             self.actor_step_pending = False
@@ -741,9 +741,6 @@ class DQNAgent(Agent):
         self.q_targ = copy.deepcopy(self.q).requires_grad_(False)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
-
-    def finish_updates(self, pending: bool | None = None):
-        """One network, one all-reduce per update already: nothing is ever pending."""
 
     def acting_net(self) -> nn.Sequential:
         return self.q
