@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One learning run for a results folder:  results/run.sh GROUP VARIANT SEED [oe.py flags...]
-# Trains in runs/GROUP/VARIANT-sSEED (resuming its checkpoint if there is one), then copies the
+# Trains in $OE_RUNS/GROUP/VARIANT-sSEED (default OE_RUNS: ./runs; resuming its checkpoint if there is
+# one; point OE_RUNS at a folder that outlives the checkout, e.g. ~/oe-runs), then copies the
 # curve to results/GROUP/VARIANT/seedSEED.csv and writes beside it seedSEED.txt: the command, the
 # commit, the machine and the wall time. The code runs from a snapshot of commit $OE_COMMIT
 # (default: HEAD), so that edits made while a queue of runs is going cannot change waiting runs.
@@ -13,7 +14,7 @@ repo=$(pwd)
 commit=${OE_COMMIT:-$(git rev-parse --short HEAD)}
 snap=/tmp/oe-snapshot-$commit
 [ -d "$snap" ] || { mkdir -p "$snap"; git archive "$commit" | tar -x -C "$snap"; }
-dir=$repo/runs/$group/$variant-s$seed
+dir=${OE_RUNS:-$repo/runs}/$group/$variant-s$seed
 out=$repo/results/$group/$variant
 mkdir -p "$out"
 cmd="$launch oe.py $* --seed $seed --no-progress"
