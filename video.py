@@ -1,7 +1,7 @@
 """Videos of test episodes: `python oe.py --play RUN --video out.mp4` (or `.gif`) and
 `python demos.py --env ... --video out.gif` for the scripted demonstrator.
 
-Each episode is rendered offscreen (MUJOCO_GL=egl on a machine without a screen; `oe.py` and
+Each episode is rendered offscreen (MUJOCO_GL=egl on Linux where it is unset; `oe.py` and
 `demos.py` set it when --video is given and it is unset) and written by imageio: mp4 through
 imageio-ffmpeg (which ships its own ffmpeg), GIF through Pillow. Every frame of an episode gets a
 coloured border saying how it ended, green for success and red for failure, so that the outcome is
@@ -22,8 +22,10 @@ SIZE = 240                                     # frame width and height, small e
 
 
 def use_offscreen_gl():
-    """Render without a screen: MuJoCo reads MUJOCO_GL when it is first imported."""
-    if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules:
+    """Render without a screen: MUJOCO_GL=egl where it is unset, on Linux. Gymnasium's renderer reads
+    the variable when it makes its first GL context, not when mujoco is imported, so this works after
+    `import mujoco` too (with it unset, the renderer would try GLFW, which needs a display)."""
+    if "MUJOCO_GL" not in os.environ and sys.platform.startswith("linux"):
         os.environ["MUJOCO_GL"] = "egl"
 
 

@@ -12,7 +12,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run(script, *args, cwd):
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    # MUJOCO_GL unset, as on a new headless machine: the scripts must choose offscreen rendering themselves
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
     return subprocess.run([sys.executable, os.path.join(ROOT, script), *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=600)
 
