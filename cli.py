@@ -15,6 +15,7 @@ import torch
 import demos
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
+from runlog import one_line
 from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
                 play_test_episodes, success_text, summarise_episodes, train)
 
@@ -163,10 +164,10 @@ def cli(main_fn=None, argv=None) -> int:
     try:
         return (main_fn or main)(argv)
     except (UsageError, DemoFileError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {one_line(str(e))}", file=sys.stderr)
         return 2
     except TrainingFault as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {one_line(str(e))}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted; continue with --resume", file=sys.stderr)

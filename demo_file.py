@@ -29,6 +29,7 @@ import codecs
 import json
 import os
 import pickle
+import re
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -50,6 +51,13 @@ SCRIPTED_DEMO_ENVS = ("FetchPickAndPlace-v4", "FetchPush-v4", *(f"FetchStack{n}-
 class DemoFileError(ValueError):
     """A demonstration file that cannot be used: reported as one line (oe.py and the CLI turn it into
     a UsageError), never a traceback."""
+
+
+def shown(value) -> str:
+    """Text read from a file, as it may appear in a one-line error: itself where it is printable, else
+    its repr (newlines and control characters escaped, so it cannot fake a second line)."""
+    text = str(value)
+    return text if text.isprintable() else repr(text)
 
 
 def save(path: str, arrays: dict, meta: dict):
@@ -91,13 +99,16 @@ class Demos:
         return {k: v[episode, t] for k, v in self.states.items()}
 
 
-def load(path: str, gid: str, dims: dict) -> Demos:
+def load(path: str, gid: str, dims: dict, episodes: int | None = None, state_shapes: dict | None = None) -> Demos:
     """Read and check a demo file (ours or OpenAI baselines') or a local Minari dataset
-    (`minari:NAME`); every problem is a one-line DemoFileError."""
+    (`minari:NAME`); every problem is a one-line DemoFileError. With `episodes`, only the first that
+    many are read, after the shapes the file declares are checked against the env: memory stays that
+    of the episodes used, whatever the file says it holds. `state_shapes` (STATE_KEYS -> the env's
+    shape of each, from oe.sim_state_shapes) makes the simulator states fit the env too."""
     if path.startswith(MINARI_PREFIX):
         try:
-            data = read_minari(path[len(MINARI_PREFIX):])
-            return _checked(data, path, gid, dims)
+            data = read_minari(path[len(MINARI_PREFIX):], episodes)
+            return _checked(data, path, gid, dims, state_shapes, episodes)
         except DemoFileError:
             raise
         except Exception as e:
@@ -107,55 +118,140 @@ def load(path: str, gid: str, dims: dict) -> Demos:
     if not zipfile.is_zipfile(path):
         raise DemoFileError(f"cannot read demo file {path}: not an .npz archive")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
-    except ValueError as e:
-        if "allow_pickle" not in str(e):
-            raise DemoFileError(f"cannot read demo file {path}: {e}") from None
-        data = _load_baselines(path)
+        headers = _npz_headers(path)
+        if any(dtype.hasobject for _, _, dtype in headers.values()):
+            data = _load_baselines(path)
+        else:
+            if "meta" in headers:               # the env it was made on first: the plainest mismatch
+                _meta(_read_npz_leading(path, {"meta": headers["meta"]}, None)["meta"], path, gid)
+            _check_shapes({k: shape for k, (shape, _, _) in headers.items()}, path, gid, dims, state_shapes,
+                          episodes)
+            data = _read_npz_leading(path, headers, episodes)
+    except DemoFileError:
+        raise
     except Exception as e:
-        raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}") from None
+        raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
     try:
-        return _checked(data, path, gid, dims)
+        return _checked(data, path, gid, dims, state_shapes)
     except DemoFileError:
         raise
     except Exception as e:      # whatever a damaged file gets past the checks still ends in one line
         raise DemoFileError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
 
 
-def _checked(data: dict, path: str, gid: str, dims: dict) -> Demos:
-    """The arrays of a demo file as Demos, once they fit the env: keys, shapes, numbers, action range."""
-    missing = [k for k in ARRAY_KEYS + ("meta",) if k not in data]
+def _npz_headers(path: str) -> dict:
+    """key -> (shape, fortran_order, dtype) of every array of an .npz archive, read from the .npy
+    headers alone: nothing is decompressed beyond them."""
+    headers = {}
+    with zipfile.ZipFile(path) as archive:
+        for member in archive.namelist():
+            with archive.open(member) as fp:
+                headers[member[:-4] if member.endswith(".npy") else member] = _read_npy_header(fp)
+    return headers
+
+
+def _read_npy_header(fp) -> tuple:
+    version = np.lib.format.read_magic(fp)
+    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    return read(fp)
+
+
+MAX_META_BYTES = 1 << 20          # a demo file's JSON meta is a few hundred bytes; refuse a huge one unread
+
+
+def _read_npz_leading(path: str, headers: dict, episodes: int | None) -> dict:
+    """The arrays this format uses (ARRAY_KEYS, STATE_KEYS, meta), each cut to its first `episodes`
+    rows as it is decompressed (all of them when episodes is None); other entries are not read."""
+    data = {}
+    with zipfile.ZipFile(path) as archive:
+        names = set(archive.namelist())
+        for key in [k for k in ARRAY_KEYS + STATE_KEYS + ("meta",) if k in headers]:
+            shape, fortran, dtype = headers[key]
+            if key == "meta":
+                if dtype.itemsize > MAX_META_BYTES or shape != ():
+                    raise DemoFileError(f"demo file {path}: its meta entry is not one JSON string of at most "
+                                        f"{MAX_META_BYTES} bytes")
+                rows = shape
+            else:
+                if fortran and len(shape) > 1:
+                    raise DemoFileError(f"demo file {path}: {key} is stored in Fortran order; save it in C order "
+                                        f"(numpy's default) so that its episodes can be read one by one")
+                rows = (shape[0] if episodes is None else min(shape[0], episodes),) + tuple(shape[1:])
+            array = np.empty(rows, dtype)
+            with archive.open(key + ".npy" if key + ".npy" in names else key) as fp:
+                _read_npy_header(fp)
+                view, done = memoryview(array.reshape(-1).view(np.uint8)), 0
+                while done < array.nbytes:
+                    got = fp.readinto(view[done:])
+                    if not got:
+                        raise DemoFileError(f"demo file {path}: {key} ends before its declared shape {shape}")
+                    done += got
+            data[key] = array
+    return data
+
+
+SIM_STATE_LIMIT = 1e4     # |qpos|, |qvel|, mocap pose: no scene of these tasks comes near (m, rad, per s)
+
+
+def _check_shapes(shapes: dict, path: str, gid: str, dims: dict, state_shapes: dict | None = None,
+                  episodes: int | None = None):
+    """The keys and shapes of a demo file (from its headers, before anything is unpacked) against the
+    env: whole episodes of its horizon, its sizes of o, g and a, its simulator's state widths, and
+    at least `episodes` episodes."""
+    missing = [k for k in ARRAY_KEYS + ("meta",) if k not in shapes]
     if missing:
         raise DemoFileError(f"demo file {path} lacks {', '.join(repr(k) for k in missing)}")
-    try:
-        meta = json.loads(str(data["meta"]))
-        assert isinstance(meta, dict)
-    except (ValueError, AssertionError):
-        raise DemoFileError(f"demo file {path}: its meta entry is not a JSON object") from None
-    for k in ARRAY_KEYS + tuple(k for k in STATE_KEYS if k in data):
-        if data[k].dtype.kind not in "biuf":
-            raise DemoFileError(f"demo file {path}: {k} holds {data[k].dtype} values, not numbers")
-    if data["success"].ndim != 1:
-        raise DemoFileError(f"demo file {path}: success has shape {data['success'].shape}, not (episodes,)")
-    if meta.get("env_id", gid) != gid:
-        raise DemoFileError(f"demo file {path} was made on {meta['env_id']}, not {gid}")
-    T, E = dims["T"], len(data["success"])
-    steps = data["actions"].shape[1] if data["actions"].ndim == 3 else None
+    if len(shapes["success"]) != 1:
+        raise DemoFileError(f"demo file {path}: success has shape {tuple(shapes['success'])}, not (episodes,)")
+    T, E = dims["T"], shapes["success"][0]
+    steps = shapes["actions"][1] if len(shapes["actions"]) == 3 else None
     if steps is not None and steps != T:
         raise DemoFileError(f"demo file {path}: its episodes have {steps} steps, {gid}'s horizon is {T}; "
                             f"demonstrations must be whole episodes of the env they are used on")
     expected = {"obs": (E, T + 1, dims["o"]), "achieved_goal": (E, T + 1, dims["g"]),
                 "desired_goal": (E, T, dims["g"]), "actions": (E, T, dims["u"]), "success": (E,)}
-    has_states = all(k in data for k in STATE_KEYS)
-    if has_states:
-        expected.update({k: (E, T + 1) + data[k].shape[2:] for k in STATE_KEYS})
+    if all(k in shapes for k in STATE_KEYS):
+        expected.update({k: (E, T + 1) + tuple(state_shapes[k] if state_shapes else shapes[k][2:])
+                         for k in STATE_KEYS})
     for k, shape in expected.items():
-        if data[k].shape != shape:
-            raise DemoFileError(f"demo file {path}: {k} has shape {data[k].shape}, {gid} needs {shape} "
+        if tuple(shapes[k]) != shape:
+            raise DemoFileError(f"demo file {path}: {k} has shape {tuple(shapes[k])}, {gid} needs {shape} "
                                 f"(episodes, steps, dims)")
+    if episodes is not None and E < episodes:
+        raise DemoFileError(f"--n-demos {episodes}, but {path} holds only {E} demonstrations")
+
+
+def _meta(entry: np.ndarray, path: str, gid: str) -> dict:
+    """A demo file's meta entry as a dict, refused if it names another env than gid."""
+    try:
+        meta = json.loads(str(entry))
+        assert isinstance(meta, dict)
+    except (ValueError, AssertionError):
+        raise DemoFileError(f"demo file {path}: its meta entry is not a JSON object") from None
+    if meta.get("env_id", gid) != gid:
+        raise DemoFileError(f"demo file {path} was made on {shown(meta['env_id'])}, not {gid}")
+    return meta
+
+
+def _checked(data: dict, path: str, gid: str, dims: dict, state_shapes: dict | None = None,
+             episodes: int | None = None) -> Demos:
+    """The arrays of a demo file as Demos, once they fit the env: keys, shapes, numbers, action range."""
+    missing = [k for k in ARRAY_KEYS + ("meta",) if k not in data]
+    if missing:
+        raise DemoFileError(f"demo file {path} lacks {', '.join(repr(k) for k in missing)}")
+    meta = _meta(data["meta"], path, gid)
+    for k in ARRAY_KEYS + tuple(k for k in STATE_KEYS if k in data):
+        if data[k].dtype.kind not in "biuf":
+            raise DemoFileError(f"demo file {path}: {k} holds {data[k].dtype} values, not numbers")
+    _check_shapes({k: v.shape for k, v in data.items()}, path, gid, dims, state_shapes, episodes)
+    has_states = all(k in data for k in STATE_KEYS)
+    for k in ARRAY_KEYS + (STATE_KEYS if has_states else ()):
         if data[k].dtype.kind == "f" and not np.isfinite(data[k]).all():
             raise DemoFileError(f"demo file {path}: {k} contains NaN or infinite values")
+        if k in STATE_KEYS and np.abs(data[k]).max(initial=0.0) > SIM_STATE_LIMIT:
+            raise DemoFileError(f"demo file {path}: {k} holds values up to {np.abs(data[k]).max():.3g}, beyond "
+                                f"any state of the scene (|x| <= {SIM_STATE_LIMIT:g}); refused before the "
+                                f"simulator sees them")
     outside = np.abs(data["actions"]) > ACTION_LIMIT + ACTION_TOLERANCE
     if outside.any():
         raise DemoFileError(f"demo file {path}: {int(outside.any(-1).sum())} actions lie outside the action space "
@@ -273,24 +369,37 @@ def write_minari(dataset_id: str, demos: Demos, rewards: np.ndarray, is_success:
     return path
 
 
+# Minari's dataset ids, namespace/name-vN (the namespace optional), with nothing that could name a path
+# outside the datasets directory: no '..', no leading '/', no spaces
+MINARI_ID = re.compile(r"(?:[A-Za-z0-9_][A-Za-z0-9_-]*/)?[A-Za-z0-9_][A-Za-z0-9_-]*-v[0-9]+")
+
+
+def checked_minari_id(dataset_id: str) -> str:
+    if not MINARI_ID.fullmatch(dataset_id):
+        raise DemoFileError(f"{dataset_id!r} is not a Minari dataset id: use namespace/name-vN (letters, digits, "
+                            f"_ and -; for example oe/stack2-v0)")
+    return dataset_id
+
+
 def new_minari_path(dataset_id: str) -> str:
     """Where the Minari dataset `dataset_id` will be written; a one-line error if one is there already."""
     from minari.storage import get_dataset_path
-    path = str(get_dataset_path(dataset_id))
+    path = str(get_dataset_path(checked_minari_id(dataset_id)))
     if os.path.exists(path):
         raise DemoFileError(f"a Minari dataset {dataset_id} exists already at {path}; choose another name "
                             f"(Minari never overwrites one)")
     return path
 
 
-def read_minari(dataset_id: str) -> dict:
+def read_minari(dataset_id: str, episodes: int | None = None) -> dict:
     """A local Minari dataset as the arrays of this file's layout (for _checked). Its episodes must be
     whole episodes of Dict observations (observation, achieved_goal, desired_goal), all of one length;
     success is infos["is_success"] at the last step (else a last reward of 0, the sparse convention);
-    simulator states are taken from the infos when every one of STATE_KEYS is there."""
+    simulator states are taken from the infos when every one of STATE_KEYS is there. With `episodes`,
+    only the first that many are read."""
     import minari
     from minari.storage import get_dataset_path
-    path = get_dataset_path(dataset_id)
+    path = get_dataset_path(checked_minari_id(dataset_id))
     if not os.path.isfile(os.path.join(path, "data", "metadata.json")):
         raise DemoFileError(f"no local Minari dataset {dataset_id} (looked in {path}; "
                             f"`python demos.py --to-minari NAME` writes one)")
@@ -302,7 +411,8 @@ def read_minari(dataset_id: str) -> dict:
         raise DemoFileError(f"Minari dataset {dataset_id} does not record its observation and action spaces; "
                             f"refused (reading it would construct the env its metadata names)")
     dataset = minari.load_dataset(dataset_id, download=False)   # local only: nothing is fetched at run time
-    episodes = list(dataset.iterate_episodes())
+    total = dataset.total_episodes      # too few for `episodes` is refused by _checked, after the env check
+    episodes = list(dataset.iterate_episodes(range(total if episodes is None else min(total, episodes))))
     if not episodes:
         raise DemoFileError(f"Minari dataset {dataset_id} holds no episodes")
     lengths = sorted({len(ep) for ep in episodes})

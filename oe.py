@@ -448,18 +448,17 @@ def goal_reward_fn(env: gym.Env):
 # ----------------------------------------------------------------------------------------------
 
 
-def demos_for_run(cfg: Config, dims: dict, rank: int = 0, world: int = 1):
-    """This worker's share of the run's demonstrations (demo_file.Demos): from cfg.demos, or for 'auto'
-    the cached scripted ones (`python oe.py` makes them on first use: demos.ensure_cached)."""
+def demos_for_run(cfg: Config, dims: dict, rank: int = 0, world: int = 1, state_shapes: dict | None = None):
+    """This worker's share of the run's first n_demos demonstrations (demo_file.Demos): from cfg.demos, or
+    for 'auto' the cached scripted ones (`python oe.py` makes them on first use: demos.ensure_cached).
+    state_shapes (sim_state_shapes of the env) makes a file's simulator states fit the env."""
     gid = env_id(cfg.env)
     path = demo_file.cache_path(gid, cfg.n_demos) if cfg.demos == "auto" else cfg.demos
     if cfg.demos == "auto" and not os.path.isfile(path):
         raise UsageError(f"no cached scripted demos at {path}; `python oe.py` makes them on first use, as does "
                          f"demos.ensure_cached(cfg)")
     try:
-        demos = demo_file.load(path, gid, dims)
-        if len(demos.u) < cfg.n_demos:
-            raise UsageError(f"--n-demos {cfg.n_demos}, but {path} holds only {len(demos.u)} demonstrations")
+        demos = demo_file.load(path, gid, dims, episodes=cfg.n_demos, state_shapes=state_shapes)
         if cfg.resets:
             demos.state_at(0, 0)            # refuses files without simulator states, in one line
         return demos.subset(slice(0, cfg.n_demos)).shard(rank, world)
@@ -788,6 +787,11 @@ def get_sim_state(env: gym.Env) -> dict:
     return {k: getattr(d, k).copy() for k in demo_file.STATE_KEYS}
 
 
+def sim_state_shapes(env: gym.Env) -> dict | None:
+    """The shape of each part of get_sim_state's state in this env (None for an env without a simulator)."""
+    return {k: v.shape for k, v in get_sim_state(env).items()} if hasattr(env.unwrapped, "data") else None
+
+
 def set_sim_state(env: gym.Env, state: dict, goal: np.ndarray) -> dict:
     """Put the simulator in `state` with `goal` as the goal, and return the observation there."""
     import mujoco
@@ -895,7 +899,7 @@ class Run:
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None
         if cfg.uses_demos:
-            self.demos = demos_for_run(cfg, self.dims, self.rank, self.world)
+            self.demos = demos_for_run(cfg, self.dims, self.rank, self.world, sim_state_shapes(self.envs[0]))
             self.demo_buf = demo_buffer(self.demos, self.dims)
             self.agent.update_normalizer(self.demo_buf.sample(
                 self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))

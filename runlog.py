@@ -18,6 +18,12 @@ class TrainingFault(Exception):
     one line and a non-zero exit, the last good checkpoint left as it was."""
 
 
+def one_line(text: str) -> str:
+    """An error's text as one line: newlines and other control characters escaped (text from a file
+    or a dataset's metadata can hold them), so that an error never spans lines or fakes a traceback."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_success", "critic_loss", "actor_loss",
               "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo", "demo_reset_frac", "wall_s",
               "env_steps_per_s")
