@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import sys
 
@@ -15,7 +16,7 @@ import torch
 import demos
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
-from runlog import one_line
+from runlog import check_writable, one_line, write_atomically
 from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
                 play_test_episodes, success_text, summarise_episodes, train)
 
@@ -42,8 +43,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# The range of every numeric Config field (a test keeps this complete); NaN and infinities are refused too.
+AT_LEAST_1 = ("n_bits", "epochs", "cycles", "num_envs", "optim_steps", "test_episodes", "hidden", "layers",
+              "batch_size", "buffer_size", "her_k", "n_demos", "demo_rows", "torch_threads")
+AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_margin")
+ABOVE_0 = ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps")
+IN_0_1 = ("polyak", "random_eps", "reset_prob")          # probabilities and the averaging weight: [0, 1]
+IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are clipped to r_min / (1 - gamma)
+
+
+def check_ranges(given: dict):
+    """Every given numeric flag within its range, or a one-line UsageError naming it."""
+    for name, v in given.items():
+        flag = "--" + name.replace("_", "-")
+        if v is None or isinstance(v, (bool, str)):
+            continue
+        if not math.isfinite(v):
+            raise UsageError(f"{flag} must be a finite number, got {v}")
+        for group, ok, text in ((AT_LEAST_1, v >= 1, "at least 1"), (AT_LEAST_0, v >= 0, "at least 0"),
+                                (ABOVE_0, v > 0, "above 0"), (IN_0_1, 0 <= v <= 1, "in [0, 1]"),
+                                (IN_0_1_OPEN, 0 <= v < 1, "in [0, 1)")):
+            if name in group and not ok:
+                raise UsageError(f"{flag} must be {text}, got {v:g}")
+
+
 def config_from_args(given: dict) -> Config:
     """A Config from explicitly given flags, refusing values and combinations that cannot work."""
+    check_ranges(given)
     cfg = Config(**given)
     env_id(cfg.env)
     if env_id(cfg.env) != "BitFlip-v0" and "n_bits" in given:
@@ -57,18 +83,11 @@ def config_from_args(given: dict) -> Config:
         raise UsageError("--reward applies only to --env FetchStack")
     if cfg.reward not in ("sparse", "step"):
         raise UsageError(f"--reward must be sparse or step, got {cfg.reward!r}")
-    if cfg.n_bits < 1:
-        raise UsageError(f"--n-bits must be at least 1, got {cfg.n_bits}")
     if cfg.precision not in ("fp32", "bf16", "auto"):
         raise UsageError(f"--precision must be fp32, bf16 or auto, got {cfg.precision!r}")
     check_device(cfg.device)
     if cfg.her_strategy not in ("final", "future"):
         raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
-    for name in ("epochs", "cycles", "num_envs", "test_episodes", "her_k", "n_demos", "hidden", "layers"):
-        if getattr(cfg, name) < 1:
-            raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
-    if not 0.0 <= cfg.reset_prob <= 1.0:
-        raise UsageError(f"--reset-prob must be in [0, 1], got {cfg.reset_prob}")
     if not cfg.uses_demos:
         demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept",
                                         "qfilter_margin")
@@ -83,9 +102,9 @@ def config_from_args(given: dict) -> Config:
     if cfg.bc_mean_kept and not (cfg.bc and cfg.qfilter) or cfg.bc_mean_kept and cfg.bc_only:
         raise UsageError("--bc-mean-kept averages the BC loss over the rows the Q-filter keeps; it needs --bc and "
                          "--qfilter (and a critic: not --bc-only)")
-    if cfg.qfilter_margin < 0 or cfg.qfilter_margin and not (cfg.bc and cfg.qfilter) or cfg.qfilter_margin and cfg.bc_only:
-        raise UsageError("--qfilter-margin widens the Q-filter: it must be >= 0 and needs --bc and --qfilter "
-                         "(and a critic: not --bc-only)")
+    if cfg.qfilter_margin and not (cfg.bc and cfg.qfilter) or cfg.qfilter_margin and cfg.bc_only:
+        raise UsageError("--qfilter-margin widens the Q-filter: it needs --bc and --qfilter (and a critic: "
+                         "not --bc-only)")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
     if cfg.bc_only:
@@ -111,8 +130,17 @@ def check_device(device: str):
 
 
 def checkpoint_for(path: str, given: dict) -> dict:
-    """The checkpoint at path (a file or a run dir), refused if --env names another env."""
+    """The checkpoint at path (a file or a run dir), refused if --env names another env or if its
+    config is not one this oe.py can run."""
     ckpt = load_checkpoint(path)
+    unknown = sorted(set(ckpt["config"]) - {f.name for f in dataclasses.fields(Config)})
+    if unknown:
+        raise UsageError(f"checkpoint {path} has config keys this oe.py does not know: {', '.join(map(repr, unknown))}")
+    try:
+        check_ranges(ckpt["config"])
+        env_id(ckpt["config"].get("env", ""))
+    except UsageError as e:
+        raise UsageError(f"checkpoint {path} is malformed: {e}") from None
     if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
         raise UsageError(f"checkpoint {path} is for {ckpt['env_id']}, not {env_id(given['env'])}")
     return ckpt
@@ -128,7 +156,7 @@ def play(path: str, given: dict) -> dict:
     run = Run(cfg)
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
-    run.agent.load_state_dict(ckpt["agent"])
+    load_agent(run, ckpt, path)
     print(f"playing {cfg.test_episodes} test episodes of {path} ({env_id(cfg.env)})", file=sys.stderr, flush=True)
     episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
     result = summarise_episodes(episodes["success"], episodes["first_success"])
@@ -139,6 +167,15 @@ def play(path: str, given: dict) -> dict:
     return result
 
 
+def load_agent(run: Run, ckpt: dict, path: str):
+    """The checkpoint's networks and normalisers into run.agent, or one line saying why they do not fit."""
+    try:
+        run.agent.load_state_dict(ckpt["agent"])
+    except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+        raise UsageError(f"checkpoint {path}: its agent does not fit the networks of its config "
+                         f"({type(e).__name__}: {e})".splitlines()[0]) from None
+
+
 def play_video(path: str, given: dict, video_path: str, episodes: int) -> list:
     """Render `episodes` deterministic test episodes of a saved policy to video_path; their successes."""
     import video
@@ -146,14 +183,14 @@ def play_video(path: str, given: dict, video_path: str, episodes: int) -> list:
     cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", device="cpu",
                               **{k: v for k, v in given.items() if k == "seed"})
     run = Run(cfg)
-    run.agent.load_state_dict(ckpt["agent"])
+    load_agent(run, ckpt, path)
     env = make_env(cfg, render_size=video.SIZE)
 
     def policy(obs):
         return run.agent.act(obs["observation"][None], obs["desired_goal"][None], False, run.rng)[0]
     frames, successes = video.record_episodes(env, lambda: policy, episodes, seed=cfg.seed * 10_000 + 5_000,
                                               progress=given.get("progress", True))
-    video.write(video_path, frames)
+    write_atomically(video_path, lambda tmp: video.write(tmp, frames), "video")
     return successes
 
 
@@ -177,6 +214,7 @@ def cli(main_fn=None, argv=None) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
+    check_ranges(given)                 # in every mode: --play and --resume take flags too
     if args.video and not args.play:
         raise UsageError("--video renders a saved policy: give it with --play RUN_DIR")
     if args.play and args.video:
@@ -184,6 +222,7 @@ def main(argv=None) -> int:
             raise UsageError(f"--video writes .mp4 or .gif, not {args.video}")
         if os.path.exists(args.video):
             raise UsageError(f"{args.video} exists; choose another name (videos are never overwritten)")
+        check_writable(args.video, "video")
         if args.video_episodes < 1:
             raise UsageError("--video-episodes must be at least 1")
         import video
@@ -218,6 +257,13 @@ def main(argv=None) -> int:
     if os.path.exists(os.path.join(cfg.run_dir, CHECKPOINT)):
         raise UsageError(f"{cfg.run_dir} already holds a run: continue it with --resume {cfg.run_dir} "
                          f"or choose another --run-dir")
+    if os.path.exists(cfg.run_dir) and not os.path.isdir(cfg.run_dir):
+        raise UsageError(f"--run-dir {cfg.run_dir} is a file, not a directory")
+    earlier = [f for f in ("config.json", "progress.csv") if os.path.exists(os.path.join(cfg.run_dir, f))]
+    if earlier:
+        raise UsageError(f"{cfg.run_dir} holds {' and '.join(earlier)} of an earlier run but no checkpoint to resume; "
+                         f"choose another --run-dir or remove them (nothing is overwritten)")
+    check_writable(os.path.join(cfg.run_dir, "config.json"), "run directory")
     rank, workers = world()
     if rank == 0:
         print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"

@@ -61,11 +61,17 @@ def shown(value) -> str:
 
 
 def save(path: str, arrays: dict, meta: dict):
-    """Atomic write: a tmp file renamed into place, so concurrent runs never see half a file."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    """Atomic write: a tmp file renamed into place, so concurrent runs never see half a file; a failed
+    write (disk full, no such folder) is one line and leaves nothing behind."""
     tmp = f"{path}.{os.getpid()}.tmp.npz"
-    np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
-    os.replace(tmp, path)
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        np.savez_compressed(tmp, meta=np.array(json.dumps(meta)), **arrays)
+        os.replace(tmp, path)
+    except OSError as e:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise DemoFileError(f"cannot write demo file {path}: {e.strerror or e}") from None
 
 
 @dataclass

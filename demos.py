@@ -299,6 +299,7 @@ def demonstrator_video(args) -> int:
         raise oe.UsageError(f"--video writes .mp4 or .gif, not {args.video}")
     if os.path.exists(args.video) and not args.force:
         raise oe.UsageError(f"{args.video} exists; pass --force to overwrite it")
+    oe.check_writable(args.video, "video")
     gid = oe.env_id(args.env)
     if gid not in DEMONSTRATORS:
         raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
@@ -311,7 +312,7 @@ def demonstrator_video(args) -> int:
         return ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, env.spec.max_episode_steps) \
             if imperfect.any() else DEMONSTRATORS[gid]
     frames, successes = video.record_episodes(env, new_policy, args.episodes, args.seed)
-    video.write(args.video, frames)
+    oe.write_atomically(args.video, lambda tmp: video.write(tmp, frames), "video")
     print(f"{gid}: demonstrator video, {len(successes)} episodes, {sum(successes)} successful -> {args.video}")
     return 0
 
@@ -374,6 +375,8 @@ def main(argv=None) -> int:
         raise oe.UsageError("--episodes must be at least 1")
     if args.out and os.path.exists(args.out) and not args.force:
         raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
+    if args.out:
+        oe.check_writable(args.out, "demo file")          # before minutes of recording
     if args.noise < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
         raise oe.UsageError("--noise and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
     imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)

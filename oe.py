@@ -53,9 +53,9 @@ import torch.nn as nn
 
 import demo_file
 from runlog import (  # noqa: F401  (checkpoints, logs and errors: cli.py and the tests use them as oe.*)
-    CHECKPOINT, CHECKPOINT_FORMAT, DEMO_FIELDS, LOG_FIELDS, TIMING_FIELDS, TrainingFault, UsageError, _progress,
+    CHECKPOINT, CHECKPOINT_FORMAT, check_writable, DEMO_FIELDS, LOG_FIELDS, TIMING_FIELDS, TrainingFault, UsageError, _progress,
     check_finite, epoch_summary, load_checkpoint, log_tensorboard, save_checkpoint, success_text,
-    tensorboard_writer)
+    tensorboard_writer, write_atomically)
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 
 # ----------------------------------------------------------------------------------------------
@@ -984,17 +984,33 @@ class Run:
 
 
 def write_logs(run: Run):
-    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps)."""
-    d = run.cfg.run_dir
-    with open(os.path.join(d, "progress.csv.tmp"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-        w.writeheader()
-        w.writerows(run.history)
-    os.replace(os.path.join(d, "progress.csv.tmp"), os.path.join(d, "progress.csv"))
+    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps),
+    each written atomically (write_atomically): a failure stops the run in one line naming the file."""
+    d, epoch = run.cfg.run_dir, run.epoch
+
+    def csv_rows(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+            w.writeheader()
+            w.writerows(run.history)
+    write_atomically(os.path.join(d, "progress.csv"), csv_rows, "log", epoch)
     import plot_results
     curve = {k: np.array([row[k] for row in run.history]) for k in ("env_steps", "test_success")}
-    plot_results.plot({run.cfg.method_name(): {run.cfg.seed: curve}}, os.path.join(d, "success.png"),
-                      f"{run.cfg.env} seed {run.cfg.seed}")
+    write_atomically(os.path.join(d, "success.png"), lambda tmp: plot_results.plot(
+        {run.cfg.method_name(): {run.cfg.seed: curve}}, tmp, f"{run.cfg.env} seed {run.cfg.seed}"), "plot", epoch)
+
+
+def start_run_dir(run: Run):
+    """The run directory and its config.json (atomically), or one line saying why they cannot be written."""
+    try:
+        os.makedirs(run.cfg.run_dir, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"cannot create the run directory {run.cfg.run_dir}: {e.strerror or e}") from None
+
+    def config(tmp):
+        with open(tmp, "w") as f:
+            json.dump({**dataclasses.asdict(run.cfg), "workers": run.world}, f, indent=2)
+    write_atomically(os.path.join(run.cfg.run_dir, "config.json"), config, "config")
 
 
 def train(cfg: Config, resume: dict | None = None) -> Run:
@@ -1003,11 +1019,12 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
     cfg = run.cfg
     writer = run.rank == 0                          # only rank 0 logs and checkpoints
     if resume is not None:
-        run.load_state_dict(resume)
+        try:
+            run.load_state_dict(resume)
+        except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+            raise UsageError(f"the checkpoint does not fit this run ({type(e).__name__}: {e})".splitlines()[0]) from None
     elif writer:
-        os.makedirs(cfg.run_dir, exist_ok=True)
-        with open(os.path.join(cfg.run_dir, "config.json"), "w") as f:
-            json.dump({**dataclasses.asdict(cfg), "workers": run.world}, f, indent=2)
+        start_run_dir(run)
     tensorboard = tensorboard_writer(run) if writer else None
     while run.epoch < cfg.epochs:
         row = run.train_epoch()
@@ -1015,9 +1032,11 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
         state = run.state_dict()                    # every worker takes part: it gathers their buffers
         if writer:
             print(epoch_summary(row), flush=True)
+            # the checkpoint first: the logs are made from its history, so a resume rewrites them if
+            # they fail; the other order could leave progress.csv an epoch ahead of the checkpoint
+            save_checkpoint(state, os.path.join(cfg.run_dir, CHECKPOINT))
             write_logs(run)
             log_tensorboard(tensorboard, row)
-            save_checkpoint(state, os.path.join(cfg.run_dir, CHECKPOINT))
     if tensorboard is not None:
         tensorboard.close()
     barrier()                                       # no worker returns before rank 0's last checkpoint

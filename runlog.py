@@ -53,27 +53,60 @@ def check_finite(run, row: dict):
     parameter of the four networks, must be finite."""
     for key in run.logged:
         if not math.isfinite(row[key]):
-            raise TrainingFault(f"epoch {row['epoch']}: {key} is {row[key]}; the run stopped, its last "
-                                f"checkpoint is that of epoch {row['epoch'] - 1}")
+            raise TrainingFault(f"epoch {row['epoch']}: {key} is {row[key]}; the run stopped, "
+                                f"{last_checkpoint_text(row['epoch'])}")
     for name in run.agent.NETWORKS:
         for pname, p in getattr(run.agent, name).named_parameters():
             if not torch.isfinite(p).all():
                 raise TrainingFault(f"epoch {row['epoch']}: parameter {name}.{pname} is not finite; the run "
-                                    f"stopped, its last checkpoint is that of epoch {row['epoch'] - 1}")
+                                    f"stopped, {last_checkpoint_text(row['epoch'])}")
 
 
-def save_checkpoint(state: dict, path: str):
-    """Atomic: written beside the target and renamed, so a kill or a failed write (disk full) never
-    leaves half a checkpoint, and the previous one stays loadable."""
-    tmp = path + ".tmp"
+def last_checkpoint_text(epoch: int) -> str:
+    """What is left after epoch `epoch` failed: the checkpoint of the epoch before, if there is one."""
+    return f"its last checkpoint is that of epoch {epoch - 1}" if epoch > 1 else "no checkpoint was written"
+
+
+def write_atomically(path: str, write, what: str, epoch: int | None = None):
+    """write(tmp) then rename onto path, so that a kill or a failed write (disk full, a read-only or
+    missing folder) never leaves half a file and the previous one stays as it was. A failure is one
+    line naming the path, what failed and, during training, the epoch."""
+    base, ext = os.path.splitext(path)
+    tmp = f"{base}.tmp{ext}"            # the extension kept: writers that go by it (images, videos) still can
     try:
-        torch.save(state, tmp)
+        write(tmp)
+        os.replace(tmp, path)
     except Exception as e:
         with contextlib.suppress(OSError):
             os.remove(tmp)
-        raise TrainingFault(f"cannot write checkpoint {path} ({type(e).__name__}: {e}); the previous "
-                            f"checkpoint is unchanged".splitlines()[0]) from None
-    os.replace(tmp, path)
+        reason = getattr(e, "strerror", None) or f"{type(e).__name__}: {e}"
+        if epoch is None:
+            raise UsageError(f"cannot write {what} {path}: {reason}") from None
+        raise TrainingFault(f"epoch {epoch}: cannot write {what} {path} ({reason}); the run stopped, "
+                            f"{last_checkpoint_text(epoch)}") from None
+
+
+def check_writable(path: str, what: str):
+    """Refuse, before any work, a file that could not be written: the nearest existing folder on its
+    path must be a folder that takes a new file. Nothing is left behind (the probe file is removed, and
+    the missing folders are made only when the file is written)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    probe = os.path.join(folder, f".oe-write-probe-{os.getpid()}")
+    try:
+        if not os.path.isdir(folder):
+            raise NotADirectoryError(20, f"{folder} is a file, not a folder")
+        with open(probe, "wb"):
+            pass
+        os.remove(probe)
+    except OSError as e:
+        raise UsageError(f"cannot write the {what} {path}: {e.strerror or e}") from None
+
+
+def save_checkpoint(state: dict, path: str):
+    """Atomic (write_atomically): a failed write leaves the previous checkpoint loadable."""
+    write_atomically(path, lambda tmp: torch.save(state, tmp), "checkpoint", epoch=state["epoch"])
 
 
 def load_checkpoint(path: str) -> dict:
@@ -88,6 +121,14 @@ def load_checkpoint(path: str) -> dict:
     version = ckpt.get("format", 1) if isinstance(ckpt, dict) else None    # format 1 was not yet stamped
     if version != CHECKPOINT_FORMAT:
         raise UsageError(f"checkpoint {path} has format {version!r}; this oe.py reads format {CHECKPOINT_FORMAT}")
+    missing = [k for k in CHECKPOINT_KEYS if k not in ckpt]
+    if missing:
+        raise UsageError(f"checkpoint {path} lacks {', '.join(missing)}: not a whole checkpoint of oe.py")
+    dims = ckpt["dims"]
+    if not isinstance(dims, dict) or not all(isinstance(dims.get(k), int) and dims[k] >= 1 for k in DIMS_KEYS):
+        raise UsageError(f"checkpoint {path} is malformed: its dims are not positive sizes of {', '.join(DIMS_KEYS)}")
+    if not all(isinstance(ckpt[k], dict) for k in ("config", "agent")) or not isinstance(ckpt["epoch"], int):
+        raise UsageError(f"checkpoint {path} is malformed: config and agent must be dicts, epoch a number")
     return ckpt
 
 
@@ -95,15 +136,26 @@ def tensorboard_writer(run):
     """TensorBoard event files in the run directory (`tensorboard --logdir runs`); progress.csv stays
     the record. A resumed run first drops events past its checkpoint, so no epoch is logged twice."""
     from torch.utils.tensorboard import SummaryWriter
-    return SummaryWriter(run.cfg.run_dir, purge_step=run.env_steps + 1 if run.epoch else None)
+    try:
+        return SummaryWriter(run.cfg.run_dir, purge_step=run.env_steps + 1 if run.epoch else None)
+    except OSError as e:
+        raise TrainingFault(f"cannot write TensorBoard events in {run.cfg.run_dir} ({e.strerror or e})") from None
 
 
 def log_tensorboard(writer, row: dict):
     """Every figure of the epoch's CSV row (but the epoch and step counters) against env steps."""
-    for key in LOG_FIELDS[2:]:
-        if math.isfinite(row[key]):
-            writer.add_scalar(key, row[key], row["env_steps"])
-    writer.flush()
+    try:
+        for key in LOG_FIELDS[2:]:
+            if math.isfinite(row[key]):
+                writer.add_scalar(key, row[key], row["env_steps"])
+        writer.flush()
+    except OSError as e:
+        raise TrainingFault(f"epoch {row['epoch']}: cannot write TensorBoard events ({e.strerror or e}); the run "
+                            f"stopped, its checkpoint and progress.csv are those of epoch {row['epoch']}") from None
+
+
+CHECKPOINT_KEYS = ("config", "env_id", "dims", "epoch", "env_steps", "optim_steps", "history", "agent")
+DIMS_KEYS = ("o", "g", "u", "T")
 
 
 def epoch_summary(row: dict) -> str:

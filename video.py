@@ -57,15 +57,13 @@ def record_episodes(env, new_policy, episodes: int, seed: int, progress: bool = 
 
 
 def write(path: str, frames: list, fps: int = FPS):
-    """mp4 (imageio-ffmpeg) or GIF (Pillow), by the file name; written beside and renamed, atomically."""
+    """mp4 (imageio-ffmpeg) or GIF (Pillow), by the file name; the callers write to a temporary name
+    and rename it (runlog.write_atomically), so that a failure leaves no half video."""
     import imageio.v3 as iio
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".mp4", ".gif"):
         raise ValueError(f"--video writes .mp4 or .gif, not {ext or 'a file without extension'}")
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.{os.getpid()}.tmp{ext}"
     if ext == ".gif":
-        iio.imwrite(tmp, np.stack(frames), duration=1000 / fps, loop=0)
+        iio.imwrite(path, np.stack(frames), duration=1000 / fps, loop=0)
     else:
-        iio.imwrite(tmp, np.stack(frames), fps=fps, codec="libx264", macro_block_size=1)
-    os.replace(tmp, path)
+        iio.imwrite(path, np.stack(frames), fps=fps, codec="libx264", macro_block_size=1)

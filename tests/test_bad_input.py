@@ -163,3 +163,178 @@ def test_the_cli_reports_video_and_demo_errors_of_a_subprocess_in_one_line(tmp_p
                          text=True, timeout=300, env={**os.environ, "MINARI_DATASETS_PATH": str(tmp_path / "m")})
     assert out.returncode == 2
     one_error_line(out.stderr)
+
+
+# -- 4. every numeric flag has its range ----------------------------------------------------------
+
+TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "1", "--optim-steps", "2", "--hidden", "8", "--layers", "1",
+        "--test-episodes", "2", "--epochs", "1", "--no-progress"]
+NUMERIC = [f for f in oe.dataclasses.fields(oe.Config) if f.type in ("int", "float", "int | None", "float | None")]
+
+
+def test_every_numeric_config_field_has_exactly_one_range():
+    groups = (cli.AT_LEAST_1, cli.AT_LEAST_0, cli.ABOVE_0, cli.IN_0_1, cli.IN_0_1_OPEN)
+    for f in NUMERIC:
+        assert sum(f.name in g for g in groups) == 1, f.name
+
+
+def out_of_range(name: str):
+    """Values outside the field's range, NaN and infinities (for ints: the nearest integers outside)."""
+    if name in cli.AT_LEAST_1:
+        return [0, -5]
+    if name in cli.AT_LEAST_0:
+        return [-1] if name == "seed" else [-1e-3, -1, float("nan"), float("inf")]
+    if name in cli.ABOVE_0:
+        return [0.0, -1.0, float("nan"), float("inf")]
+    return [-0.1, 2.0, float("nan")] + ([1.0] if name in cli.IN_0_1_OPEN else [])
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from([(f.name, v) for f in NUMERIC for v in out_of_range(f.name)]),
+       st.sampled_from(["train", "play", "resume"]))
+def test_an_out_of_range_value_in_any_mode_is_one_error_line_and_touches_nothing(tmp_path_factory, case, mode):
+    name, value = case
+    flag = "--" + name.replace("_", "-")
+    text = str(int(value)) if isinstance(value, int) else repr(value)
+    d = tmp_path_factory.mktemp("fuzz")
+    run_dir = d / "run"
+    args = {"train": TINY + ["--run-dir", str(run_dir)], "play": ["--play", str(run_dir)],
+            "resume": ["--resume", str(run_dir)]}[mode] + [flag, text]
+    err = subprocess_free_error(args)
+    assert err.startswith("error: ") and flag in err, err
+    assert not run_dir.exists()
+
+
+def subprocess_free_error(args) -> str:
+    import contextlib
+    import io
+    buf = io.StringIO()
+    with contextlib.redirect_stderr(buf), contextlib.redirect_stdout(io.StringIO()):
+        assert cli.cli(cli.main, args) == 2
+    return one_error_line(buf.getvalue())
+
+
+def test_batch_size_0_is_refused_rather_than_becoming_the_default(capsys, tmp_path):
+    line = cli_error(capsys, cli.main, TINY + ["--batch-size", "0", "--run-dir", str(tmp_path / "r")])
+    assert "--batch-size must be at least 1" in line
+
+
+def test_playing_zero_test_episodes_is_refused(capsys, tmp_path):
+    assert cli.cli(cli.main, TINY + ["--run-dir", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    assert "--test-episodes must be at least 1" in cli_error(capsys, cli.main, ["--play", str(tmp_path / "r"),
+                                                                                 "--test-episodes", "0"])
+
+
+# -- 5. file-system errors -------------------------------------------------------------------------
+
+def test_a_run_dir_that_is_a_file_or_cannot_be_made_is_one_line(capsys, tmp_path):
+    (tmp_path / "afile").write_text("mine")
+    assert "is a file" in cli_error(capsys, cli.main, TINY + ["--run-dir", str(tmp_path / "afile")])
+    assert (tmp_path / "afile").read_text() == "mine"
+    assert "cannot write the run directory" in cli_error(capsys, cli.main, TINY + ["--run-dir", "/proc/oe-run"])
+
+
+def test_unwritable_video_and_demo_paths_are_refused_before_any_work(capsys, tmp_path):
+    assert cli.cli(cli.main, ["--env", "FetchReach", *TINY[4:], "--run-dir", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    assert "cannot write the video" in cli_error(capsys, cli.main, ["--play", str(tmp_path / "r"),
+                                                                    "--video", "/proc/x.gif"])
+    assert "cannot write the demo file" in cli_error(capsys, demos.main, ["--env", "FetchPickAndPlace", "--episodes",
+                                                                          "1", "--out", "/proc/x.npz"])
+    assert "cannot write the video" in cli_error(capsys, demos.main, ["--env", "FetchPickAndPlace", "--episodes", "1",
+                                                                      "--video", "/proc/x.gif"])
+
+
+@pytest.mark.parametrize("target", ["config.json", "progress.csv", "success.png", "events"])
+def test_a_full_disk_while_writing_any_log_is_one_line_and_leaves_no_half_file(capsys, tmp_path, monkeypatch, target):
+    import builtins
+    real_open = builtins.open
+
+    def full_disk_open(file, mode="r", *a, **kw):
+        if "w" in mode and os.path.basename(str(file)).startswith(os.path.splitext(target)[0] + ".tmp"):
+            raise OSError(28, "No space left on device")
+        return real_open(file, mode, *a, **kw)
+    if target == "events":
+        import torch.utils.tensorboard as tb
+        monkeypatch.setattr(tb.SummaryWriter, "add_scalar", lambda *a, **k: (_ for _ in ()).throw(
+            OSError(28, "No space left on device")))
+    elif target == "success.png":
+        import plot_results
+        monkeypatch.setattr(plot_results, "plot", lambda *a, **k: (_ for _ in ()).throw(
+            OSError(28, "No space left on device")))
+    else:
+        monkeypatch.setattr(builtins, "open", full_disk_open)
+    d = tmp_path / "run"
+    code = cli.cli(cli.main, TINY + ["--run-dir", str(d)])
+    line = one_error_line(capsys.readouterr().err)
+    assert "No space left on device" in line
+    if target == "config.json":
+        assert code == 2 and not (d / "config.json").exists()
+    else:
+        assert code == 1 and "epoch 1" in line
+    assert not [f for f in os.listdir(d) if ".tmp" in f]
+
+
+# -- 6. checkpoints that load but are malformed ----------------------------------------------------
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("good") / "run"
+    assert cli.cli(cli.main, TINY + ["--run-dir", str(d)]) == 0
+    return d
+
+
+@pytest.mark.parametrize("damage, words", [
+    (lambda c: {"format": 1}, "lacks config"),
+    (lambda c: {k: v for k, v in c.items() if k != "agent"}, "lacks agent"),
+    (lambda c: {**c, "config": {**c["config"], "surprise": 1}}, "does not know: 'surprise'"),
+    (lambda c: {**c, "config": {**c["config"], "hidden": 0}}, "--hidden must be at least 1"),
+    (lambda c: {**c, "dims": {"o": 1}}, "dims"),
+    (lambda c: {**c, "agent": {**c["agent"], "actor": {}}}, "does not fit"),
+])
+@pytest.mark.parametrize("mode", ["--play", "--resume"])
+def test_a_malformed_checkpoint_is_one_line_on_play_and_resume(good_run, tmp_path, capsys, damage, words, mode):
+    import shutil
+    import torch
+    d = tmp_path / "copy"
+    shutil.copytree(good_run, d)
+    ckpt = oe.load_checkpoint(str(d))
+    torch.save(damage(ckpt), d / oe.CHECKPOINT)
+    before = {f: (d / f).read_bytes() for f in os.listdir(d) if (d / f).is_file()}
+    line = cli_error(capsys, cli.main, [mode, str(d)] + (["--epochs", "2"] if mode == "--resume" else []))
+    assert words in line, line
+    assert {f: (d / f).read_bytes() for f in os.listdir(d) if (d / f).is_file()} == before
+
+
+# -- 9. smaller: nothing overwritten, consistent files, true messages ------------------------------
+
+def test_a_run_dir_with_an_earlier_runs_logs_but_no_checkpoint_is_not_overwritten(capsys, tmp_path):
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "progress.csv").write_text("epoch\n1\n")
+    line = cli_error(capsys, cli.main, TINY + ["--run-dir", str(d)])
+    assert "earlier run but no checkpoint" in line and (d / "progress.csv").read_text() == "epoch\n1\n"
+
+
+def test_a_divergence_in_the_first_epoch_says_no_checkpoint_was_written(capsys, tmp_path, monkeypatch):
+    real_update = oe.DQNAgent.update
+    monkeypatch.setattr(oe.DQNAgent, "update", lambda self, b, **kw: {**real_update(self, b, **kw),
+                                                                      "critic_loss": float("nan")})
+    assert cli.cli(cli.main, TINY + ["--run-dir", str(tmp_path / "run")]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert "epoch 1: critic_loss is nan" in line and "no checkpoint was written" in line
+
+
+def test_a_failed_checkpoint_write_names_the_epoch_and_leaves_the_logs_at_the_checkpoint(capsys, tmp_path, monkeypatch):
+    import torch
+    d = tmp_path / "run"
+    assert cli.cli(cli.main, TINY + ["--run-dir", str(d)]) == 0
+    monkeypatch.setattr(torch, "save", lambda *a, **k: (_ for _ in ()).throw(OSError(28, "No space left on device")))
+    assert cli.cli(cli.main, ["--resume", str(d), "--epochs", "2"]) == 1
+    line = one_error_line(capsys.readouterr().err)
+    assert line.startswith("error: epoch 2: cannot write checkpoint") and "that of epoch 1" in line
+    assert len((d / "progress.csv").read_text().splitlines()) == 1 + 1      # header and epoch 1: no epoch ahead

@@ -160,7 +160,7 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--her-strategy", "past"], ["--her-strategy"]),
     (["--no-qfilter", "--bc-mean-kept"], ["--bc-mean-kept", "--qfilter"]),
     (["--no-qfilter", "--qfilter-margin", "1"], ["--qfilter-margin", "--qfilter"]),
-    (["--qfilter-margin", "-0.5"], ["--qfilter-margin", ">= 0"]),
+    (["--qfilter-margin", "-0.5"], ["--qfilter-margin", "at least 0"]),
     (["--env", "FetchReach", "--no-discrete-bitflip"], ["--discrete-bitflip", "BitFlip"]),
     (["--env", "BitFlip", "--demos", "some.npz"], ["DQN", "--no-discrete-bitflip"]),
     (["--env", "FetchReach", "--bc-mean-kept"], ["--bc-mean-kept", "demonstrations"]),
@@ -231,7 +231,7 @@ def test_a_failed_checkpoint_write_leaves_the_previous_checkpoint_loadable(tmp_p
     assert "No space left on device" in capsys.readouterr().err
     monkeypatch.setattr(torch, "save", real_save)
     assert oe.load_checkpoint(d)["epoch"] == 1
-    assert not os.path.exists(os.path.join(d, oe.CHECKPOINT + ".tmp"))
+    assert not [f for f in os.listdir(d) if ".tmp" in f]                # no half-written file left
 
 
 def test_a_checkpoint_carries_its_format_and_an_unknown_format_is_refused_in_one_line(tmp_path):
