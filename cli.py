@@ -11,14 +11,17 @@ import math
 import os
 import sys
 
+import numpy as np
 import torch
 
 import demos
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
+from hardware import native_bf16_matmuls
 from runlog import check_writable, one_line, write_atomically
 from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
-                play_test_episodes, success_text, summarise_episodes, train)
+
+                rollout, success_text, summarise_episodes, train)
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
@@ -146,6 +149,21 @@ def checkpoint_for(path: str, given: dict) -> dict:
     return ckpt
 
 
+def play_test_episodes(envs: list, agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
+    """n test episodes of the deterministic policy (no noise, no resets): per episode, success at the
+    last step, the step at which the goal was first met (nan if never), and the achieved and desired
+    goals at the last step (to tell which blocks of a tower were in place)."""
+    success, first, achieved, desired = [], [], [], []
+    while len(success) < n_episodes:
+        ep, stats = rollout(envs, agent, dims, rng, explore=False)
+        success.extend(stats["success"])
+        first.extend(stats["first_success"])
+        achieved.extend(ep["ag"][:, -1])
+        desired.extend(ep["g"][:, -1])
+    return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes]),
+            "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
+
+
 def play(path: str, given: dict) -> dict:
     """Test a saved policy: its success rate and the median step at which successful episodes first
     met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
@@ -268,6 +286,10 @@ def main(argv=None) -> int:
     if rank == 0:
         print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"
               + (f", {workers} workers" if workers > 1 else ""), flush=True)
+        if cfg.precision == "bf16" and cfg.torch_device.type == "cpu" and not native_bf16_matmuls():
+            print("note: this CPU has no native bf16 matmuls (AMX or AVX512-BF16), so --precision bf16 is "
+                  "emulated here and slower than fp32 (measured 3x on a Skylake VM); --precision auto picks "
+                  "fp32 on such a CPU", flush=True)
         demos.ensure_cached(cfg)        # the scripted demos of --demos auto, made once by rank 0
     barrier()
     train(cfg)

@@ -145,6 +145,21 @@ def load(path: str, gid: str, dims: dict, episodes: int | None = None, state_sha
         raise DemoFileError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
 
 
+def for_run(demos: str, gid: str, dims: dict, n_demos: int, resets: bool, rank: int = 0, world: int = 1,
+            state_shapes: dict | None = None) -> Demos:
+    """Worker `rank`'s share of the first n_demos demonstrations of `demos` (a file, minari:NAME, or
+    'auto': the cached scripted ones), refused in one line if they do not fit the env or if resets need
+    simulator states the source lacks."""
+    path = cache_path(gid, n_demos) if demos == "auto" else demos
+    if demos == "auto" and not os.path.isfile(path):
+        raise DemoFileError(f"no cached scripted demos at {path}; `python oe.py` makes them on first use, as "
+                            f"does demos.ensure_cached(cfg)")
+    d = load(path, gid, dims, episodes=n_demos, state_shapes=state_shapes)
+    if resets:
+        d.state_at(0, 0)            # refuses demonstrations without simulator states, in one line
+    return d.subset(slice(0, n_demos)).shard(rank, world)
+
+
 def _npz_headers(path: str) -> dict:
     """key -> (shape, fortran_order, dtype) of every array of an .npz archive, read from the .npy
     headers alone: nothing is decompressed beyond them."""

@@ -14,8 +14,8 @@ The file reads in the order of the paper:
   8. The update step and the target networks.
   9. Rollouts, with resets to demonstration states (IV-D), and the deterministic evaluation.
  10. The training loop (epochs / cycles / episodes / optimisation steps, as in HER), logging, checkpoints.
- 11. Command line: in cli.py (one flag per Config field, their checks, --resume, --play); the
-     data-parallel plumbing (torchrun workers) is in distributed.py, checkpoint and log I/O in runlog.py.
+ 11. Beside it: the command line in cli.py (flags, their checks, --resume, --play), checkpoints and
+     logs in runlog.py, demo files in demo_file.py, torchrun workers in distributed.py.
 
 Equations, in the paper's notation (s includes the goal g):
   critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [r_min/(1-gamma), 0];  L_Q = mean (Q(s,a) - y)^2
@@ -36,10 +36,8 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import dataclasses
 import io
-import json
 import math
 import os
 import sys
@@ -52,16 +50,14 @@ import torch
 import torch.nn as nn
 
 import demo_file
-from runlog import (  # noqa: F401  (checkpoints, logs and errors: cli.py and the tests use them as oe.*)
-    CHECKPOINT, CHECKPOINT_FORMAT, check_writable, DEMO_FIELDS, LOG_FIELDS, TIMING_FIELDS, TrainingFault, UsageError, _progress,
-    check_finite, epoch_summary, load_checkpoint, log_tensorboard, save_checkpoint, success_text,
-    tensorboard_writer, write_atomically)
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
+from hardware import native_bf16_matmuls
+from runlog import (  # noqa: F401  (the run's files and errors; cli.py, demos.py and the tests use them as oe.*)
+    CHECKPOINT, CHECKPOINT_FORMAT, DEMO_FIELDS, TIMING_FIELDS, TrainingFault, UsageError, _progress, check_finite,
+    check_writable, epoch_row, epoch_summary, load_checkpoint, load_run_state, log_tensorboard, run_state,
+    save_checkpoint, start_run_dir, success_text, summarise_episodes, tensorboard_writer, write_atomically, write_logs)
 
-# ----------------------------------------------------------------------------------------------
-# 1. Config
-# ----------------------------------------------------------------------------------------------
-
+# == 1. Config =====================================================================================
 
 def F(default, help):
     """A config field with its --help text (the paper symbol and where the value comes from)."""
@@ -71,13 +67,10 @@ def F(default, help):
 @dataclass
 class Config:
     # task
-    env: str = F("FetchPickAndPlace", "task: BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace, "
-                 "FetchStack (2 blocks) or FetchStack1 ... FetchStack6")
-    n_bits: int = F(10, "n, the number of bits of BitFlip (its horizon is n too)")
-    discrete_bitflip: bool = F(True, "BitFlip's action is one of n+1 choices, learnt by DQN as in the HER paper; "
-                               "--no-discrete-bitflip: a vector in [-1, 1]^(n+1) whose argmax chooses, learnt by DDPG")
-    reward: str = F("sparse", "FetchStack's reward: sparse (0 when every block is placed, else -1) or step "
-                    "(minus the number of blocks not placed)")
+    env: str = F("FetchPickAndPlace", "BitFlip, FetchReach, FetchPush, FetchSlide, FetchPickAndPlace, FetchStack1..6")
+    n_bits: int = F(10, "n, BitFlip's number of bits and horizon")
+    discrete_bitflip: bool = F(True, "BitFlip's action one of n+1, learnt by DQN (HER paper); else a vector for DDPG")
+    reward: str = F("sparse", "FetchStack's reward: sparse (0 when all blocks are placed, else -1) or step")
     seed: int = F(0, "one seed for python, numpy, torch, the envs and every sampler")
     # training loop, in the units of the HER paper
     epochs: int = F(50, "epochs; the test success rate is evaluated after each")
@@ -91,47 +84,37 @@ class Config:
     lr_actor: float = F(1e-3, "Adam learning rate of the actor (HER: 1e-3)")
     lr_critic: float = F(1e-3, "Adam learning rate of the critic (HER: 1e-3)")
     gamma: float = F(0.98, "gamma, discount (HER: 0.98)")
-    polyak: float = F(0.95, "tau, target networks <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
-    batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with as in the paper)")
+    polyak: float = F(0.95, "tau: target <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
+    batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with, the paper)")
     buffer_size: int = F(1_000_000, "|R|, transitions kept in the agent's replay buffer (HER: 1e6)")
     action_l2: float = F(1.0, "weight of the L2 penalty on the actor's actions (HER: 1.0)")
     random_eps: float | None = F(None, "probability of a uniform random action (None: 0.3 HER, 0.1 with demos)")
-    noise_eps: float | None = F(None, "std of Gaussian action noise, fraction of the range (None: 0.2 HER, 0.1 with demos)")
+    noise_eps: float | None = F(None, "std of Gaussian action noise (None: 0.2 HER, 0.1 with demos)")
     clip_obs: float = F(200.0, "raw observations and goals are clipped to +-this (HER: 200)")
     norm_clip: float = F(5.0, "normalised inputs are clipped to +-this (HER: 5)")
     norm_eps: float = F(0.01, "lower bound of the normaliser's std (HER: 0.01)")
     # HER
     her: bool = F(True, "relabel goals with Hindsight Experience Replay")
     her_strategy: str = F("final", "final (the paper's: the episode's last achieved goal) or future")
-    her_k: int = F(4, "k, relabelled goals per original one: a row is relabelled with prob k/(k+1) (HER: 4)")
+    her_k: int = F(4, "k: a row is relabelled with probability k/(k+1) (HER: 4)")
     # demonstrations, Section IV
-    demos: str = F("auto", "demo file (.npz) or minari:NAME (a local Minari dataset); 'auto' makes and caches scripted ones where a demonstrator "
-                   "exists (FetchPickAndPlace, FetchPush, FetchStack); 'none' for none")
+    demos: str = F("auto", "a demo .npz, minari:NAME, auto (cached scripted demos where a demonstrator exists) or none")
     n_demos: int = F(100, "demonstration episodes to use (paper: 100)")
     demo_rows: int = F(128, "N_D, rows of each minibatch taken from the demo buffer R_D (paper: 128)")
     lambda1: float | None = F(None, "lambda1, weight of the RL term grad J (None: 0.001 with demos, 1 without)")
     lambda2: float | None = F(None, "lambda2, weight of grad L_BC (None: 1/N_D, as in baselines)")
     bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
     qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
-    bc_mean_kept: bool = F(False, "beyond the paper: L_BC is the mean over the demo rows the Q-filter keeps, "
-                           "not the paper's sum with lambda2 = 1/N_D, so BC keeps its strength when the filter "
-                           "drops most rows (as some other ports do)")
-    qfilter_margin: float = F(0.0, "beyond the paper: keep a demo row's BC term unless Q(s,pi(s)) beats Q(s,a_demo) "
-                              "by more than this many RMS Bellman errors of the critic on the batch's demo rows "
-                              "(0: the paper's filter), so that the filter does not decide on the critic's noise")
+    bc_mean_kept: bool = F(False, "beyond the paper: L_BC averaged over the rows the Q-filter keeps, not summed")
+    qfilter_margin: float = F(0.0, "beyond the paper: drop BC only where Q(s,pi) wins by > this many RMS critic errors")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
-    bc_only: bool = F(False, "behaviour cloning alone, the paper's BC baseline: the actor regresses on the demo "
-                      "actions; no critic, no reward, no relabelling, no Q-filter, no resets")
-    reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice: the paper "
-                          "gives none; 3 in 4 episodes still start where the test episodes do)")
+    bc_only: bool = F(False, "behaviour cloning alone (the paper's BC baseline): no critic, reward, filter or resets")
+    reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice)")
     # run
-    run_dir: str = F("", "where logs and checkpoints go ('' : runs/<env>-<method>-s<seed>)")
-    torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little from more, and runs share the cores)")
-    precision: str = F("fp32", "fp32, or bf16: the hidden layers' matmuls of the optimisation step in bfloat16 "
-                       "(weights, Adam, normaliser, targets, losses and output layers stay fp32); auto: bf16 "
-                       "where the CPU has native bf16 matmuls (AMX or AVX512-BF16), else fp32")
-    device: str = F("cpu", "torch device of the networks, optimisers and minibatches: cpu, cuda, or auto "
-                    "(cuda when available); acting always runs in numpy on the CPU")
+    run_dir: str = F("", "where logs and checkpoints go ('': runs/<env>-<method>-s<seed>)")
+    torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little, and runs share the cores)")
+    precision: str = F("fp32", "fp32; bf16 (the hidden layers' matmuls); auto: bf16 where the CPU has it natively")
+    device: str = F("cpu", "torch device of the networks and minibatches: cpu, cuda or auto; acting stays on the CPU")
     progress: bool = F(True, "show a progress bar")
 
     @property
@@ -182,20 +165,7 @@ class Config:
             (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "")
 
 
-def native_bf16_matmuls() -> bool:
-    """True where the CPU multiplies bfloat16 matrices natively (Intel AMX-BF16 or AVX512-BF16, which
-    oneDNN uses): read from the CPU's flags, so elsewhere (most laptops) bf16 would only be emulated."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = f.read()
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
-
-
-# ----------------------------------------------------------------------------------------------
-# 2. Environments
-# ----------------------------------------------------------------------------------------------
+# == 2. Environments ===============================================================================
 
 ENV_IDS = {"BitFlip": "BitFlip-v0", "FetchReach": "FetchReach-v4", "FetchPush": "FetchPush-v4",
            "FetchSlide": "FetchSlide-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4",
@@ -229,14 +199,9 @@ def make_env(cfg: Config, render_size: int | None = None) -> gym.Env:
 
 
 def consistent_observations(env: gym.Env) -> gym.Env:
-    """Make a Fetch env's observation describe the state it is in.
-
-    mj_step leaves positions and velocities of bodies one substep (2 ms) behind qpos and qvel. The
-    Fetch tasks whose gripper is blocked (Reach, Push, Slide) call mj_forward after stepping and so
-    observe the current state; FetchPickAndPlace does not, so its observation would lag its state
-    and a reset to a recorded demo state (Section IV-D) could not reproduce the recorded
-    observation. One mj_forward per step (about 1/20 of the physics) makes all four alike.
-    """
+    """Make a Fetch env observe the state it is in: mj_step leaves body positions a substep behind qpos;
+    Reach, Push and Slide call mj_forward after stepping, FetchPickAndPlace does not, so a reset to a
+    demo state (IV-D) could not reproduce its recorded observation. One mj_forward per step fixes it."""
     import mujoco
     u = env.unwrapped
     if not u.block_gripper:
@@ -263,10 +228,7 @@ def env_dims(env: gym.Env) -> dict:
     return {**dims, "u": act.shape[0]}
 
 
-# ----------------------------------------------------------------------------------------------
-# 3. Networks: pi(s, g) -> a in [-1, 1]^|A|, and Q(s, g, a)
-# ----------------------------------------------------------------------------------------------
-
+# == 3. Networks: pi(s, g) -> a in [-1, 1]^|A|, and Q(s, g, a) =====================================
 
 def mlp(n_in: int, n_out: int, hidden: int, layers: int) -> nn.Sequential:
     sizes = [n_in] + [hidden] * layers
@@ -304,24 +266,16 @@ class Critic(nn.Module):
         return mlp_forward(self.net, torch.cat([x, a], dim=-1)).squeeze(-1)
 
 
-# ----------------------------------------------------------------------------------------------
-# 4. Normaliser
-# ----------------------------------------------------------------------------------------------
-
+# == 4. Normaliser =================================================================================
 
 class Normalizer:
-    """Running mean and std of a vector input; x -> clip((x - mean) / std, -norm_clip, norm_clip).
-
-    It keeps sums rather than means so that statistics from several workers add up exactly.
-    """
+    """Running mean and std of a vector input; x -> clip((x - mean) / std, -norm_clip, norm_clip). It keeps
+    sums rather than means so that statistics from several workers add up exactly."""
 
     def __init__(self, size: int, eps: float, clip: float, device: torch.device = torch.device("cpu")):
         self.eps, self.clip, self.device = eps, clip, device
-        self.sum = np.zeros(size, np.float64)
-        self.sumsq = np.zeros(size, np.float64)
-        self.count = 0
-        self.mean = np.zeros(size, np.float32)
-        self.std = np.ones(size, np.float32)
+        self.sum, self.sumsq, self.count = np.zeros(size, np.float64), np.zeros(size, np.float64), 0
+        self.mean, self.std = np.zeros(size, np.float32), np.ones(size, np.float32)
         self._refresh()
 
     def update(self, x: np.ndarray):
@@ -356,17 +310,11 @@ class Normalizer:
         self._refresh()
 
 
-# ----------------------------------------------------------------------------------------------
-# 5. Replay buffer of whole episodes, and HER relabelling at sample time
-# ----------------------------------------------------------------------------------------------
-
+# == 5. Replay buffer of whole episodes, and HER relabelling at sample time ========================
 
 class EpisodeBuffer:
-    """Whole episodes in arrays: o, ag of shape (E, T+1, .) and g, u of shape (E, T, .).
-
-    Episodes are kept whole because HER needs, for each transition, the goals achieved later in its
-    own episode. When full, the oldest episodes are overwritten (FIFO).
-    """
+    """Whole episodes in arrays: o, ag of shape (E, T+1, .) and g, u of shape (E, T, .), kept whole because
+    HER needs each transition's later achieved goals; when full, the oldest are overwritten (FIFO)."""
 
     KEYS_T1 = ("o", "ag")   # one more entry than actions: the state after the last action
     KEYS_T = ("g", "u")
@@ -403,7 +351,6 @@ class EpisodeBuffer:
 
 def her_goal_index(t: np.ndarray, T: int, strategy: str, rng: np.random.Generator) -> np.ndarray:
     """Index into ag (0..T) of the achieved goal that replaces the goal of the transition at time t.
-
     final:  T, the episode's last achieved goal (the strategy of Nair et al.).
     future: a uniform t' in [t+1, T], an achieved goal later in the same episode (HER paper, k per t).
     """
@@ -416,13 +363,10 @@ def her_goal_index(t: np.ndarray, T: int, strategy: str, rng: np.random.Generato
 
 def sample_her_transitions(data: dict, n_episodes: int, n: int, strategy: str, k: int, reward_fn,
                            rng: np.random.Generator) -> dict:
-    """n transitions (o, g, u, o2, r) uniformly from the first n_episodes episodes of `data`.
-
-    With strategy final or future, each row's goal is replaced with probability k/(k+1) by an
-    achieved goal of its own episode (HER, Section 3.3), and the reward is recomputed for the new
-    goal by the env's own compute_reward: r = r(ag', g), ag' being the goal achieved after the step.
-    strategy 'none' keeps every goal (plain DDPG).
-    """
+    """n transitions (o, g, u, o2, r) uniformly from the first n_episodes episodes of `data`. With strategy
+    final or future, each row's goal is replaced with probability k/(k+1) by an achieved goal of its own
+    episode (HER, Section 3.3), and the reward recomputed by the env's own compute_reward: r = r(ag', g),
+    ag' the goal achieved after the step. Strategy 'none' keeps every goal (plain DDPG)."""
     T = data["u"].shape[1]
     ep = rng.integers(0, n_episodes, n)
     t = rng.integers(0, T, n)
@@ -443,25 +387,13 @@ def goal_reward_fn(env: gym.Env):
     return lambda ag, g: compute(ag, g, None)
 
 
-# ----------------------------------------------------------------------------------------------
-# 6. Demonstrations (Section IV-A): the demo buffer R_D and the mixed minibatch
-# ----------------------------------------------------------------------------------------------
-
+# == 6. Demonstrations (Section IV-A): the demo buffer R_D and the mixed minibatch =================
 
 def demos_for_run(cfg: Config, dims: dict, rank: int = 0, world: int = 1, state_shapes: dict | None = None):
-    """This worker's share of the run's first n_demos demonstrations (demo_file.Demos): from cfg.demos, or
-    for 'auto' the cached scripted ones (`python oe.py` makes them on first use: demos.ensure_cached).
-    state_shapes (sim_state_shapes of the env) makes a file's simulator states fit the env."""
-    gid = env_id(cfg.env)
-    path = demo_file.cache_path(gid, cfg.n_demos) if cfg.demos == "auto" else cfg.demos
-    if cfg.demos == "auto" and not os.path.isfile(path):
-        raise UsageError(f"no cached scripted demos at {path}; `python oe.py` makes them on first use, as does "
-                         f"demos.ensure_cached(cfg)")
+    """This worker's share of the first n_demos demonstrations of cfg.demos ('auto': the cached scripted
+    ones, which `python oe.py` makes on first use), checked against the env (demo_file.for_run)."""
     try:
-        demos = demo_file.load(path, gid, dims, episodes=cfg.n_demos, state_shapes=state_shapes)
-        if cfg.resets:
-            demos.state_at(0, 0)            # refuses files without simulator states, in one line
-        return demos.subset(slice(0, cfg.n_demos)).shard(rank, world)
+        return demo_file.for_run(cfg.demos, env_id(cfg.env), dims, cfg.n_demos, cfg.resets, rank, world, state_shapes)
     except demo_file.DemoFileError as e:
         raise UsageError(str(e)) from None
 
@@ -475,10 +407,8 @@ def demo_buffer(demos, dims: dict) -> EpisodeBuffer:
 
 def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer | None, reward_fn,
                      rng: np.random.Generator) -> dict:
-    """N rows: N - N_D from R and N_D from R_D when demos are used, else N from R.
-
-    `is_demo` marks the demo rows, the only rows the BC loss and the Q-filter look at.
-    """
+    """N rows: N - N_D from R and N_D from R_D when demos are used, else N from R; `is_demo` marks the
+    demo rows (the last N_D), the only rows the BC loss and the Q-filter look at."""
     n_demo = cfg.demo_rows if demo_buf is not None else 0
     parts = [buffer.sample(cfg.batch_size - n_demo, cfg.strategy, cfg.her_k, reward_fn, rng)]
     if n_demo:
@@ -488,10 +418,7 @@ def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer
     return batch
 
 
-# ----------------------------------------------------------------------------------------------
-# 7. Losses
-# ----------------------------------------------------------------------------------------------
-
+# == 7. Losses =====================================================================================
 
 def critic_target(r: torch.Tensor, q_next: torch.Tensor, gamma: float, clip_return: float) -> torch.Tensor:
     """y = r + gamma * Q'(s', pi'(s')), clipped to [-clip_return, 0] (HER code), clip_return = -r_min/(1-gamma)."""
@@ -518,10 +445,7 @@ def q_filter_mask(q_demo: torch.Tensor, q_pi: torch.Tensor, margin=0.0) -> torch
 
 
 def bc_loss(pi: torch.Tensor, a: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
-    """L_BC = sum_i ||pi(s_i) - a_i||^2 over the rows where keep is true (Section IV-B).
-
-    keep = is_demo & Q-filter mask, so the loss is zero on every agent row.
-    """
+    """L_BC = sum_i ||pi(s_i) - a_i||^2 over the demo rows i where keep (the Q-filter's mask) is true (IV-B)."""
     return torch.sum(torch.square(pi - a).sum(-1) * keep)
 
 
@@ -536,29 +460,27 @@ def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Co
     return cfg.lambda1 * l_rl + (cfg.lambda2 * l_bc if cfg.bc else 0.0)
 
 
-# ----------------------------------------------------------------------------------------------
-# 8. The agent: acting, the update step, the target networks
-# ----------------------------------------------------------------------------------------------
-
+# == 8. The agent: acting, the update step, the target networks ====================================
 
 class Agent:
     def __init__(self, cfg: Config, dims: dict, r_min: float):
-        self.cfg = cfg
-        self.device = device = cfg.torch_device
-        # every true return lies in [r_min/(1-gamma), 0], so the critic's targets are clipped to it
-        self.clip_return = -r_min / (1.0 - cfg.gamma)
-        n_in = dims["o"] + dims["g"]
-        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip, device)
-        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip, device)
+        self.init_inputs(cfg, dims, r_min)
+        n_in, device = dims["o"] + dims["g"], self.device
         self.actor = Actor(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
         self.critic = Critic(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
-        self.actor_targ, self.critic_targ = copy.deepcopy(self.actor), copy.deepcopy(self.critic)
-        for p in [*self.actor_targ.parameters(), *self.critic_targ.parameters()]:
-            p.requires_grad_(False)
+        self.actor_targ, self.critic_targ = (copy.deepcopy(n).requires_grad_(False) for n in (self.actor, self.critic))
         # fused Adam: one kernel for all of a net's parameters instead of several ops per tensor
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
+
+    def init_inputs(self, cfg: Config, dims: dict, r_min: float):
+        """What every agent has: its config and device, the return clip and the normalisers of o and g."""
+        self.cfg, self.device = cfg, cfg.torch_device
+        # every true return lies in [r_min/(1-gamma), 0], so the critic's targets are clipped to it
+        self.clip_return = -r_min / (1.0 - cfg.gamma)
+        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip, self.device)
+        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip, self.device)
 
     def refresh_acting_weights(self):
         """The actor's (W^T, b) per layer in numpy, for Agent.act. On the CPU they are views sharing the
@@ -590,10 +512,8 @@ class Agent:
         self.g_norm.update(np.clip(transitions["g"], -c, c))
 
     def acting_forward(self, o: np.ndarray, g: np.ndarray) -> np.ndarray:
-        """The acting network's output (before the actor's tanh) for a batch of envs, in numpy on
-        views of its own parameters: at a batch of a few envs, torch's per-operation dispatch costs
-        more than the arithmetic (about 3x; the benchmark's row (c)), and acting happens at every
-        env step. Same function, same weights."""
+        """The acting network's output (before the actor's tanh) for a few envs, in numpy on views of its
+        parameters: at such batches torch's per-operation dispatch costs more than the arithmetic."""
         c = self.cfg.clip_obs
         x = np.concatenate([self.o_norm.numpy(np.clip(o, -c, c)), self.g_norm.numpy(np.clip(g, -c, c))], axis=-1)
         for w_t, b in self._acting_layers[:-1]:
@@ -611,73 +531,57 @@ class Agent:
             u[random] = rng.uniform(-1.0, 1.0, (int(random.sum()), u.shape[1]))
         return u.astype(np.float32)
 
-    def update(self, batch: dict, defer_actor_step: bool = False) -> dict:
-        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC.
-
-        Under --precision bf16 the forward and backward passes run in autocast: the hidden layers'
-        matmuls in bfloat16, everything else (output layers, y, the losses, Adam) in fp32.
-
-        defer_actor_step (workers): the actor's gradient is averaged and applied at the start of the next
-        update, in the same all-reduce as that update's critic gradient, so that workers meet once per
-        update, not twice. The numbers are those of the plain order: the critic's loss depends on the
-        actor only through the target actor, so the next critic gradient is the same before or after
-        this actor step. finish_updates() applies the last one."""
+    def update(self, batch: dict) -> dict:
+        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC
+        with the Q-filter. Under --precision bf16 the hidden layers' matmuls run in bfloat16."""
         cfg = self.cfg
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"]), self.tensor(batch["r"])
-        # demo rows are the last N_D rows of the batch (sample_minibatch puts them there)
-        n = len(batch["is_demo"])
-        n_demo = int(batch["is_demo"].sum())
-        d = slice(n - n_demo, None)
+        n = len(a)
+        d = slice(n - int(batch["is_demo"].sum()), None)     # the demo rows: the batch's last N_D (sample_minibatch)
 
         y = self.bellman_target(x2, r)
         with self.autocast():
             q_sa = self.critic(x, a)
             l_q = critic_loss(q_sa, y)
-        self.critic_opt.zero_grad(set_to_none=True)
-        l_q.backward()
-        allreduce_grads(self.critic, *([self.actor] if self.actor_step_pending else []))
-        if self.actor_step_pending:
-            self.actor_opt.step()
-            self.actor_step_pending = False
-        self.critic_opt.step()
+        self.step(self.critic, self.critic_opt, l_q)
 
         self.critic.requires_grad_(False)       # the actor's loss moves the actor only
         with self.autocast():
             pi = self.actor(x)
-            # Q(s, pi(s)) on every row and Q(s_i, a_i), the demonstrator's action, in one pass of the
-            # critic; no gradient reaches the critic or the demo actions, only pi
+            # Q(s, pi(s)) on every row and Q(s_i, a_i) on the demo rows, in one pass of the critic
             q_both = self.critic(torch.cat([x, x[d]]), torch.cat([pi, a[d]]))
         q_pi, q_demo = q_both[:n], q_both[n:].detach()
-        # --qfilter-margin: in units of sigma_D, the RMS Bellman error of the (pre-step) critic on the demo rows
-        margin = cfg.qfilter_margin * critic_loss(q_sa[d].detach(), y[d]).sqrt() if cfg.qfilter_margin else 0.0
-        mask_q = q_filter_mask(q_demo, q_pi[d].detach(), margin) if cfg.qfilter else \
-            torch.ones_like(q_demo, dtype=torch.bool)
-        keep = torch.cat([torch.zeros(n - n_demo, dtype=torch.bool, device=self.device), mask_q])
-        l_bc = bc_loss(pi, a, keep)
-        # --bc-mean-kept: lambda2 * n_demo / kept = 1 / kept, the mean over the kept rows
+        keep = self.q_filter(q_demo, q_pi[d].detach(), critic_loss(q_sa[d].detach(), y[d]))
+        l_bc = bc_loss(pi[d], a[d], keep)
+        n_demo = len(keep)
+        # --bc-mean-kept: lambda2 * N_D / kept = 1 / kept, the mean over the kept rows
         l_pi = actor_loss(q_pi, pi, l_bc * n_demo / keep.sum().clamp(min=1) if cfg.bc_mean_kept else l_bc, cfg)
-        self.actor_opt.zero_grad(set_to_none=True)
-        l_pi.backward()
+        self.step(self.actor, self.actor_opt, l_pi)
         self.critic.requires_grad_(True)
-        self.actor_step_pending = True
-        if not defer_actor_step:
-            self.finish_updates()
 
         stats = {"critic_loss": l_q.item(), "actor_loss": l_pi.item(), "q_pi": q_pi.mean().item()}
         if n_demo:
-            stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=mask_q.float().mean().item(),
+            stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=keep.float().mean().item(),
                          q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
         return stats
 
-    actor_step_pending = False      # an actor gradient that update(..., defer_actor_step=True) has not applied
+    def q_filter(self, q_demo: torch.Tensor, q_pi_demo: torch.Tensor, l_q_demo: torch.Tensor) -> torch.Tensor:
+        """The demo rows whose BC term is kept: the Q-filter (IV-C), or all of them with --no-qfilter;
+        --qfilter-margin k widens it by k sigma_D, sigma_D = sqrt(l_q_demo) the pre-step critic's RMS
+        Bellman error on the demo rows."""
+        if not self.cfg.qfilter:
+            return torch.ones_like(q_demo, dtype=torch.bool)
+        k = self.cfg.qfilter_margin
+        return q_filter_mask(q_demo, q_pi_demo, k * l_q_demo.sqrt() if k else 0.0)
 
-    def finish_updates(self):
-        """Average and apply an actor gradient that update(..., defer_actor_step=True) left pending."""
-        if self.actor_step_pending:
-            allreduce_grads(self.actor)
-            self.actor_opt.step()
-            self.actor_step_pending = False
+    @staticmethod
+    def step(net: nn.Module, opt: torch.optim.Optimizer, loss: torch.Tensor):
+        """One Adam step of net on loss, its gradient averaged over the workers first."""
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        allreduce_grads(net)
+        opt.step()
 
     @torch.no_grad()
     def bellman_target(self, x2: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
@@ -695,10 +599,7 @@ class Agent:
             pi = self.actor(x)
         l_bc = bc_loss(pi, a, torch.ones(len(a), dtype=torch.bool, device=self.device))
         loss = self.cfg.lambda2 * l_bc
-        self.actor_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        allreduce_grads(self.actor)
-        self.actor_opt.step()
+        self.step(self.actor, self.actor_opt, loss)
         return {"actor_loss": loss.item(), "bc_loss": l_bc.item() / len(a)}
 
     @torch.no_grad()
@@ -722,21 +623,15 @@ class Agent:
 
 
 class DQNAgent(Agent):
-    """DQN with HER for a discrete action space, as the HER paper learnt bit-flipping: Q(s, g) has
-    one output per action, acting is greedy with probability random_eps of a uniform random action,
-    and the target is y = r + gamma * max_a' Q'(s', a'), clipped like DDPG's. Same normaliser, episode
-    buffer, relabelling, target networks and training loop; no actor, so no demonstrations."""
+    """DQN with HER for discrete actions, as the HER paper learnt bit-flipping: Q(s, g) has one output per
+    action, y = r + gamma * max_a' Q'(s', a'); the same normaliser, buffer, relabelling and loop; no actor."""
 
     NETWORKS = ("q", "q_targ")
     OPTIMISERS = ("q_opt",)
 
     def __init__(self, cfg: Config, dims: dict, r_min: float):
-        self.cfg = cfg
-        self.device = device = cfg.torch_device
-        self.clip_return = -r_min / (1.0 - cfg.gamma)
-        self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip, device)
-        self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip, device)
-        self.q = mlp(dims["o"] + dims["g"], dims["n_actions"], cfg.hidden, cfg.layers).to(device)
+        self.init_inputs(cfg, dims, r_min)
+        self.q = mlp(dims["o"] + dims["g"], dims["n_actions"], cfg.hidden, cfg.layers).to(self.device)
         self.q_targ = copy.deepcopy(self.q).requires_grad_(False)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
@@ -754,7 +649,7 @@ class DQNAgent(Agent):
             a[random] = rng.integers(0, q.shape[1], int(random.sum()))
         return a[:, None].astype(np.float32)
 
-    def update(self, batch: dict, defer_actor_step: bool = False) -> dict:
+    def update(self, batch: dict) -> dict:
         """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a')."""
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"][:, 0]).long(), self.tensor(batch["r"])
@@ -764,10 +659,7 @@ class DQNAgent(Agent):
         with self.autocast():
             q = mlp_forward(self.q, x).gather(1, a[:, None]).squeeze(1)
         l_q = critic_loss(q, y)
-        self.q_opt.zero_grad(set_to_none=True)
-        l_q.backward()
-        allreduce_grads(self.q)
-        self.q_opt.step()
+        self.step(self.q, self.q_opt, l_q)
         return {"critic_loss": l_q.item(), "q_pi": q.mean().item()}
 
 
@@ -776,10 +668,7 @@ def make_agent(cfg: Config, dims: dict, r_min: float) -> Agent:
     return (DQNAgent if "n_actions" in dims else Agent)(cfg, dims, r_min)
 
 
-# ----------------------------------------------------------------------------------------------
-# 9. Rollouts, resets to demonstration states (Section IV-D), evaluation
-# ----------------------------------------------------------------------------------------------
-
+# == 9. Rollouts, resets to demonstration states (Section IV-D), evaluation ========================
 
 def get_sim_state(env: gym.Env) -> dict:
     """The simulator state a demonstration records at every step: joints and mocap pose."""
@@ -813,10 +702,8 @@ def reset_to_demo_state(env: gym.Env, demos, rng: np.random.Generator) -> dict:
 
 def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, explore: bool,
             demos=None, reset_prob: float = 0.0) -> tuple[dict, dict]:
-    """One episode in each env, stepped in lockstep with one batched actor call per step.
-
-    Returns the episodes in the buffer's layout and their statistics (final success, demo resets).
-    """
+    """One episode in each env, stepped in lockstep with one batched actor call per step: the episodes
+    in the buffer's layout and their statistics (final success, demo resets, first step of success)."""
     K, T = len(envs), dims["T"]
     ep = {"o": np.empty((K, T + 1, dims["o"]), np.float32), "ag": np.empty((K, T + 1, dims["g"]), np.float32),
           "g": np.empty((K, T, dims["g"]), np.float32), "u": np.empty((K, T, dims["u"]), np.float32)}
@@ -841,38 +728,18 @@ def rollout(envs: list, agent: Agent, dims: dict, rng: np.random.Generator, expl
     return ep, {"success": success, "from_demo": from_demo, "first_success": first_success}
 
 
-def play_test_episodes(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
-    """n test episodes of the deterministic policy (no noise, no resets): per episode, success at the
-    last step, the step at which the goal was first met (nan if never), and the achieved and desired
-    goals at the last step (to tell which blocks of a tower were in place)."""
-    success, first, achieved, desired = [], [], [], []
-    while len(success) < n_episodes:
-        ep, stats = rollout(envs, agent, dims, rng, explore=False)
-        success.extend(stats["success"])
-        first.extend(stats["first_success"])
-        achieved.extend(ep["ag"][:, -1])
-        desired.extend(ep["g"][:, -1])
-    return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes]),
-            "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
-
-
-def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
-    """Success rate over all episodes; median first-success step over the successful ones."""
-    steps = first_success[np.asarray(success, bool)]
-    return {"episodes": len(success), "success": float(np.mean(success)),
-            "median_steps_to_success": float(np.median(steps)) if len(steps) else math.nan}
-
-
 def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> float:
-    """Test success rate, averaged over every worker's episodes."""
-    local = play_test_episodes(envs, agent, dims, n_episodes, rng)["success"]
+    """Test success rate of the deterministic policy (no noise, no resets) over n_episodes episodes,
+    averaged over every worker's."""
+    success = []
+    while len(success) < n_episodes:
+        success.extend(rollout(envs, agent, dims, rng, explore=False)[1]["success"])
+    local = np.asarray(success[:n_episodes], np.float64)
     total, count = allreduce_sum(np.array([local.sum(), len(local)]))
     return float(total / count)
 
 
-# ----------------------------------------------------------------------------------------------
-# 10. Training loop, logging, checkpoints
-# ----------------------------------------------------------------------------------------------
+# == 10. Training loop, logging, checkpoints =======================================================
 
 RANK_SEED_STRIDE = 1_000_003     # worker r draws from seed + r * stride: distinct streams from one seed
 ENV_SEEDS_PER_RUN = 10_000       # env seeds of run seed s start at s * this (train envs, then test envs)
@@ -904,113 +771,47 @@ class Run:
             self.agent.update_normalizer(self.demo_buf.sample(
                 self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
         self.epoch, self.env_steps, self.optim_steps, self.history = 0, 0, 0, []
+        self.env_id = env_id(cfg.env)
 
     def train_epoch(self) -> dict:
-        cfg, dims = self.cfg, self.dims
-        t0, steps0 = time.time(), self.env_steps
-        stats, successes, from_demo = [], [], []
-        bar = _progress(range(cfg.cycles), f"epoch {self.epoch + 1}/{cfg.epochs}", cfg.progress)
-        for _ in bar:
-            reset_prob = cfg.reset_prob if cfg.resets else 0.0
-            ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True,
-                                   demos=self.demos, reset_prob=reset_prob)
-            self.env_steps += len(self.envs) * dims["T"] * self.world      # every worker's steps
-            successes.extend(ep_stats["success"])
-            from_demo.extend(ep_stats["from_demo"])
-            if cfg.bc_only:       # BC alone learns from the demos only: its own episodes are not kept
-                for _ in range(cfg.optim_steps):
-                    stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
-                    self.optim_steps += 1
-                self.agent.refresh_acting_weights()
-                continue
-            self.buffer.store(ep)
-            # the normaliser sees the new episodes' transitions, relabelled as training will see them
-            self.agent.update_normalizer(sample_her_transitions(
-                ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
-            for _ in range(cfg.optim_steps):
-                batch = sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng)
-                stats.append(self.agent.update(batch, defer_actor_step=self.world > 1))
-                self.optim_steps += 1
-            self.agent.finish_updates()
-            self.agent.update_targets()
-            self.agent.refresh_acting_weights()
-        test_success = evaluate(self.eval_envs, self.agent, dims, cfg.test_episodes, self.rng)
+        """cfg.cycles cycles, then the test episodes; the epoch's row of progress.csv."""
+        t0, steps0, stats, episodes = time.time(), self.env_steps, [], []
+        for _ in _progress(range(self.cfg.cycles), f"epoch {self.epoch + 1}/{self.cfg.epochs}", self.cfg.progress):
+            episodes.append(self.train_cycle(stats))
+        test_success = evaluate(self.eval_envs, self.agent, self.dims, self.cfg.test_episodes, self.rng)
         self.epoch += 1
-        row = {"epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
-               "test_success": test_success, "train_success": float(np.mean(np.asarray(successes, np.float64))),
-               "demo_reset_frac": float(np.mean(from_demo))}
-        self.logged = [key for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS if key in stats[0]]
-        for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
-            row[key] = float(np.mean([s[key] for s in stats])) if key in stats[0] else math.nan
-        wall = time.time() - t0
-        row["wall_s"] = (self.history[-1]["wall_s"] if self.history else 0.0) + wall
-        row["env_steps_per_s"] = (self.env_steps - steps0) / wall
-        self.history.append(row)
-        return row
+        return epoch_row(self, stats, episodes, test_success, time.time() - t0, self.env_steps - steps0)
 
-    def worker_state(self) -> dict:
-        """What is this worker's own: its replay buffer and its random generators."""
-        return {"buffer": self.buffer.state_dict(), "rng": self.rng.bit_generator.state,
-                "torch_rng": torch.get_rng_state(),
-                "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in self.envs + self.eval_envs]}
+    def train_cycle(self, stats: list) -> dict:
+        """One cycle of HER's loop: an episode per env (some from demo states), stored and seen by the
+        normaliser, then optim_steps updates and the target networks' step. Returns the episodes' stats."""
+        cfg, dims = self.cfg, self.dims
+        ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True, demos=self.demos,
+                               reset_prob=cfg.reset_prob if cfg.resets else 0.0)
+        self.env_steps += len(self.envs) * dims["T"] * self.world      # every worker's steps
+        if cfg.bc_only:       # BC alone learns from the demos only: its own episodes are not kept
+            for _ in range(cfg.optim_steps):
+                stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
+                self.optim_steps += 1
+            self.agent.refresh_acting_weights()
+            return ep_stats
+        self.buffer.store(ep)
+        # the normaliser sees the new episodes' transitions, relabelled as training will see them
+        self.agent.update_normalizer(sample_her_transitions(
+            ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
+        for _ in range(cfg.optim_steps):
+            stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng)))
+            self.optim_steps += 1
+        self.agent.update_targets()
+        self.agent.refresh_acting_weights()
+        return ep_stats
 
     def state_dict(self) -> dict:
-        """The shared state once, and every worker's own state (gathered to rank 0: with several
-        workers every rank must call this together), so that a resume is exact for any worker count."""
-        workers = gather_to_first(self.worker_state())
-        return {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(self.cfg), "env_id": env_id(self.cfg.env),
-                "dims": self.dims,
-                "epoch": self.epoch, "env_steps": self.env_steps, "optim_steps": self.optim_steps,
-                "history": self.history, "agent": self.agent.state_dict(), "workers": workers}
+        """Exactly what a resume needs (runlog.run_state; with workers, every rank calls it together)."""
+        return run_state(self, gather_to_first)
 
     def load_state_dict(self, d: dict):
-        """Everything, exactly: the shared state, and this rank's own buffer and generators."""
-        if d["dims"] != self.dims:
-            raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {self.cfg.env}: {self.dims}")
-        # checkpoints of single-process runs before per-worker state kept it at the top level
-        workers = d.get("workers") or [{k: d[k] for k in ("buffer", "rng", "torch_rng", "env_rngs")}]
-        if len(workers) != self.world:
-            raise UsageError(f"the checkpoint was written by {len(workers)} worker(s); resume it with the same "
-                             f"number (now {self.world}), e.g. torchrun --nproc_per_node={len(workers)}")
-        self.epoch, self.env_steps, self.optim_steps = d["epoch"], d["env_steps"], d["optim_steps"]
-        self.history = d["history"]
-        self.agent.load_state_dict(d["agent"])
-        own = workers[self.rank]
-        self.buffer.load_state_dict(own["buffer"])
-        self.rng.bit_generator.state = own["rng"]
-        torch.set_rng_state(own["torch_rng"])
-        for env, state in zip(self.envs + self.eval_envs, own["env_rngs"]):
-            env.unwrapped.np_random.bit_generator.state = state
-
-
-def write_logs(run: Run):
-    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps),
-    each written atomically (write_atomically): a failure stops the run in one line naming the file."""
-    d, epoch = run.cfg.run_dir, run.epoch
-
-    def csv_rows(tmp):
-        with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-            w.writeheader()
-            w.writerows(run.history)
-    write_atomically(os.path.join(d, "progress.csv"), csv_rows, "log", epoch)
-    import plot_results
-    curve = {k: np.array([row[k] for row in run.history]) for k in ("env_steps", "test_success")}
-    write_atomically(os.path.join(d, "success.png"), lambda tmp: plot_results.plot(
-        {run.cfg.method_name(): {run.cfg.seed: curve}}, tmp, f"{run.cfg.env} seed {run.cfg.seed}"), "plot", epoch)
-
-
-def start_run_dir(run: Run):
-    """The run directory and its config.json (atomically), or one line saying why they cannot be written."""
-    try:
-        os.makedirs(run.cfg.run_dir, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"cannot create the run directory {run.cfg.run_dir}: {e.strerror or e}") from None
-
-    def config(tmp):
-        with open(tmp, "w") as f:
-            json.dump({**dataclasses.asdict(run.cfg), "workers": run.world}, f, indent=2)
-    write_atomically(os.path.join(run.cfg.run_dir, "config.json"), config, "config")
+        load_run_state(self, d)
 
 
 def train(cfg: Config, resume: dict | None = None) -> Run:
@@ -1022,7 +823,7 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
         try:
             run.load_state_dict(resume)
         except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
-            raise UsageError(f"the checkpoint does not fit this run ({type(e).__name__}: {e})".splitlines()[0]) from None
+            raise UsageError(f"the checkpoint does not fit this run ({type(e).__name__}: {e})") from None
     elif writer:
         start_run_dir(run)
     tensorboard = tensorboard_writer(run) if writer else None
@@ -1044,5 +845,6 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
 
 
 if __name__ == "__main__":
-    import cli   # the command line (cli.py); it imports this file as the module `oe`, as demos.py does
+    sys.modules["oe"] = sys.modules[__name__]   # cli.py's `import oe` gets this very module: it runs once
+    import cli
     sys.exit(cli.cli())

@@ -1,12 +1,19 @@
 """What a training run writes and reads beside the algorithm: checkpoints (atomic, versioned), the
-TensorBoard log, the one-line summaries, and the errors that end a run in one line. A leaf module: oe.py imports it, it imports none of ours."""
+TensorBoard log, progress.csv and its plot, the one-line summaries, and the errors that end a run in one
+line. oe.py imports it; it imports only plot_results of ours."""
 from __future__ import annotations
 
 import contextlib
+import csv
+import dataclasses
+import json
 import math
 import os
 
+import numpy as np
 import torch
+
+import plot_results
 
 
 class UsageError(Exception):
@@ -41,11 +48,64 @@ def success_text(summary: dict) -> str:
     return f"success {summary['success']:.3f} over {summary['episodes']} episodes, median steps to success {steps}"
 
 
+def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
+    """Success rate over all episodes; median first-success step over the successful ones."""
+    steps = first_success[np.asarray(success, bool)]
+    return {"episodes": len(success), "success": float(np.mean(success)),
+            "median_steps_to_success": float(np.median(steps)) if len(steps) else math.nan}
+
+
 def _progress(it, desc: str, enabled: bool):
     if not enabled:
         return it
     from tqdm import tqdm
     return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
+
+
+def epoch_row(run, stats: list, episodes: list, test_success: float, seconds: float, new_steps: int) -> dict:
+    """The epoch's row of progress.csv, appended to run.history: counters, test and train success, the
+    mean of every figure the updates reported (run.logged names them; the others are NaN), timing."""
+    success = np.concatenate([e["success"] for e in episodes]).astype(np.float64)
+    row = {"epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
+           "test_success": test_success, "train_success": float(np.mean(success)),
+           "demo_reset_frac": float(np.mean(np.concatenate([e["from_demo"] for e in episodes])))}
+    run.logged = [key for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS if key in stats[0]]
+    for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
+        row[key] = float(np.mean([s[key] for s in stats])) if key in stats[0] else math.nan
+    row["wall_s"] = (run.history[-1]["wall_s"] if run.history else 0.0) + seconds
+    row["env_steps_per_s"] = new_steps / seconds
+    run.history.append(row)
+    return row
+
+
+def run_state(run, gather) -> dict:
+    """A run's checkpoint: the shared state once, and every worker's own (its replay buffer and random
+    generators, gathered to rank 0 by `gather`), so that a resume is exact for any worker count."""
+    own = {"buffer": run.buffer.state_dict(), "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+           "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in run.envs + run.eval_envs]}
+    return {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg), "env_id": run.env_id, "dims": run.dims,
+            "epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
+            "history": run.history, "agent": run.agent.state_dict(), "workers": gather(own)}
+
+
+def load_run_state(run, d: dict):
+    """Everything of a checkpoint back into run, exactly: the shared state, and this rank's own buffer
+    and generators."""
+    if d["dims"] != run.dims:
+        raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {run.cfg.env}: {run.dims}")
+    # checkpoints of single-process runs before per-worker state kept it at the top level
+    workers = d.get("workers") or [{k: d[k] for k in ("buffer", "rng", "torch_rng", "env_rngs")}]
+    if len(workers) != run.world:
+        raise UsageError(f"the checkpoint was written by {len(workers)} worker(s); resume it with the same "
+                         f"number (now {run.world}), e.g. torchrun --nproc_per_node={len(workers)}")
+    run.epoch, run.env_steps, run.optim_steps, run.history = d["epoch"], d["env_steps"], d["optim_steps"], d["history"]
+    run.agent.load_state_dict(d["agent"])
+    own = workers[run.rank]
+    run.buffer.load_state_dict(own["buffer"])
+    run.rng.bit_generator.state = own["rng"]
+    torch.set_rng_state(own["torch_rng"])
+    for env, state in zip(run.envs + run.eval_envs, own["env_rngs"]):
+        env.unwrapped.np_random.bit_generator.state = state
 
 
 def check_finite(run, row: dict):
@@ -168,3 +228,32 @@ def epoch_summary(row: dict) -> str:
     if row["demo_reset_frac"] > 0:
         parts.append(f"demo-resets {row['demo_reset_frac']:.2f}")
     return "  ".join(parts + [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"])
+
+
+def write_logs(run):
+    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps),
+    each written atomically (write_atomically): a failure stops the run in one line naming the file."""
+    d, epoch = run.cfg.run_dir, run.epoch
+
+    def csv_rows(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+            w.writeheader()
+            w.writerows(run.history)
+    write_atomically(os.path.join(d, "progress.csv"), csv_rows, "log", epoch)
+    curve = {k: np.array([row[k] for row in run.history]) for k in ("env_steps", "test_success")}
+    write_atomically(os.path.join(d, "success.png"), lambda tmp: plot_results.plot(
+        {run.cfg.method_name(): {run.cfg.seed: curve}}, tmp, f"{run.cfg.env} seed {run.cfg.seed}"), "plot", epoch)
+
+
+def start_run_dir(run):
+    """The run directory and its config.json (atomically), or one line saying why they cannot be written."""
+    try:
+        os.makedirs(run.cfg.run_dir, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"cannot create the run directory {run.cfg.run_dir}: {e.strerror or e}") from None
+
+    def config(tmp):
+        with open(tmp, "w") as f:
+            json.dump({**dataclasses.asdict(run.cfg), "workers": run.world}, f, indent=2)
+    write_atomically(os.path.join(run.cfg.run_dir, "config.json"), config, "config")

@@ -100,30 +100,3 @@ def test_acting_computes_the_torch_actor_on_its_current_parameters():
     other = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
     other.load_state_dict(agent.state_dict())
     np.testing.assert_allclose(other.act(o, g, explore=False, rng=rng), torch_actor(), atol=1e-6)
-
-
-def test_deferring_each_actor_step_to_the_next_updates_all_reduce_changes_no_number():
-    """Workers apply the actor's step of update t together with update t+1's critic gradient (one
-    all-reduce per update). The critic's loss reads the actor only through the target actor, so the
-    networks after t updates and finish_updates() are exactly those of the plain order."""
-    cfg = oe.Config(env="FetchPickAndPlace", demos="given.npz", hidden=32, layers=2, demo_rows=16,
-                    batch_size=64).resolved()
-    dims = {"o": 5, "g": 3, "u": 2, "T": 10}
-    rng = np.random.default_rng(0)
-    batches = [{"o": rng.normal(size=(64, 5)).astype(np.float32), "g": rng.normal(size=(64, 3)).astype(np.float32),
-                "o2": rng.normal(size=(64, 5)).astype(np.float32), "u": rng.uniform(-1, 1, (64, 2)).astype(np.float32),
-                "r": -rng.integers(0, 2, 64).astype(np.float32), "is_demo": np.arange(64) >= 48} for _ in range(4)]
-    agents = []
-    for defer in (False, True):
-        torch.manual_seed(0)
-        agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
-        stats = [agent.update(b, defer_actor_step=defer) for b in batches]
-        assert agent.actor_step_pending == defer
-        agent.finish_updates()
-        assert not agent.actor_step_pending
-        agents.append((agent, stats))
-    (plain, plain_stats), (deferred, deferred_stats) = agents
-    assert plain_stats == deferred_stats
-    for name in ("actor", "critic"):
-        for p, q in zip(getattr(plain, name).parameters(), getattr(deferred, name).parameters()):
-            assert torch.equal(p, q), name

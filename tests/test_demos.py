@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+import cli
 import demo_file
 import demos
 import oe
@@ -208,7 +209,7 @@ def test_a_policys_steps_to_success_come_from_the_envs_own_success_flag(pick_env
     cfg = oe.Config(env="FetchPickAndPlace", demos="none", hidden=8, layers=1).resolved()
     dims = dims_of(pick_env)
     agent = oe.Agent(cfg, dims, oe.min_reward(pick_env))
-    episodes = oe.play_test_episodes([pick_env], agent, dims, 3, np.random.default_rng(0))
+    episodes = cli.play_test_episodes([pick_env], agent, dims, 3, np.random.default_rng(0))
     met = ~np.isnan(episodes["first_success"])
     assert (episodes["success"][~met] == 0).all()      # never met: cannot have succeeded at the end
     summary = oe.summarise_episodes(np.array([1.0, 0.0, 1.0]), np.array([12.0, np.nan, 20.0]))

@@ -5,7 +5,8 @@ import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = {os.path.splitext(f)[0] for f in os.listdir(ROOT) if f.endswith(".py")}
-LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "runlog"}
+LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "hardware"}
+BESIDE = {"runlog"}     # the run's files and errors, beside oe.py: it imports only leaves
 
 
 def imports_of(module: str) -> set:
@@ -31,8 +32,10 @@ def test_the_envs_and_leaf_modules_import_none_of_ours():
         assert imports_of(leaf) == set(), leaf
 
 
-def test_oe_imports_only_the_envs_and_the_leaf_modules():
-    assert imports_of("oe") <= LEAVES
+def test_oe_imports_only_the_envs_the_leaf_modules_and_its_run_files():
+    assert imports_of("oe") <= LEAVES | BESIDE
+    for module in BESIDE:
+        assert imports_of(module) <= LEAVES, module
 
 
 def test_the_import_graph_has_no_cycle():
@@ -56,3 +59,15 @@ def test_every_envs_scripted_demonstrator_is_where_demos_auto_looks():
     import demo_file
     import demos
     assert set(demos.DEMONSTRATORS) == set(demo_file.SCRIPTED_DEMO_ENVS)
+
+
+def test_python_oe_py_runs_the_file_once():
+    """`python oe.py` starts the command line, which imports `oe`: that must be this very module, not a
+    second execution of the file (whose classes would differ from those the first defined)."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-X", "importtime", os.path.join(ROOT, "oe.py"), "--help"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0
+    imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if "|" in line]
+    assert "cli" in imported and "oe" not in imported
