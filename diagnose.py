@@ -14,6 +14,10 @@ markdown tables:
    of demo actions the Q-filter keeps (Q(s, a_D) > Q(s, pi(s))), the mean margin Q(s, a_D) - Q(s, pi(s)),
    and the mean BC error ||pi(s) - a_D||^2. It shows in which phase of the task the filter drops the
    demonstrator's actions, and by how much the critic prefers the policy's own.
+3. The actor's two gradients on training minibatches, as the update computes them: the norm of
+   lambda1 * grad(-J + action L2) (the RL term) and of lambda2 * grad L_BC (the Q-filter applied), and
+   the cosine between them: how much the critic's gradient moves the actor next to cloning, and
+   whether it pulls the same way.
 
 Runs without demonstrations get table 1 on the agent's rows only; BC alone (no critic) is refused.
 """
@@ -96,6 +100,39 @@ def qfilter_table(bins: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def actor_gradients(run: oe.Run, n_batches: int, rng: np.random.Generator) -> dict:
+    """Per minibatch: ||lambda1 grad(-J + L2)||, ||lambda2 grad L_BC|| over the actor's parameters, and
+    their cosine; the Q-filter (and --qfilter-margin) as Agent.update applies it, on the pre-step critic."""
+    agent, cfg = run.agent, run.cfg
+    params = list(agent.actor.parameters())
+    out = {"rl": [], "bc": [], "cos": []}
+    for _ in range(n_batches):
+        b = oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, rng)
+        x, x2 = agent.inputs(b["o"], b["g"]), agent.inputs(b["o2"], b["g"])
+        a, r, d = torch.from_numpy(b["u"]), torch.from_numpy(b["r"]), torch.from_numpy(b["is_demo"])
+        with agent.autocast():
+            pi = agent.actor(x)
+            q_pi = agent.critic(x, pi)
+            with torch.no_grad():
+                q_demo = agent.critic(x[d], a[d])       # no step here: the pre-step critic's Q(s, a_D) too
+        keep = agent.q_filter(q_demo, q_pi[d].detach(), oe.critic_loss(q_demo, agent.bellman_target(x2[d], r[d])))
+        l_rl = cfg.lambda1 * (-q_pi.mean() + cfg.action_l2 * torch.square(pi).mean())
+        l_bc = cfg.lambda2 * oe.bc_loss(pi[d], a[d], keep)
+        g_rl = torch.cat([g.flatten() for g in torch.autograd.grad(l_rl, params, retain_graph=True)])
+        g_bc = torch.cat([g.flatten() for g in torch.autograd.grad(l_bc, params)])
+        out["rl"].append(g_rl.norm().item())
+        out["bc"].append(g_bc.norm().item())
+        out["cos"].append(torch.nn.functional.cosine_similarity(g_rl, g_bc, dim=0).item())
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def gradient_table(g: dict) -> str:
+    return "\n".join(["| actor gradient | mean | min | max |", "|---|---:|---:|---:|"] + [
+        f"| {label} | {g[k].mean():.3g} | {g[k].min():.3g} | {g[k].max():.3g} |" for k, label in
+        (("rl", "norm of lambda1 grad(-J + L2), the RL term"), ("bc", "norm of lambda2 grad L_BC"),
+         ("cos", "cosine between them"))] + [f"\nRL / BC norm ratio: {g['rl'].mean() / max(g['bc'].mean(), 1e-12):.3g}"])
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run", help="a run dir of oe.py, or its checkpoint.pt")
@@ -111,6 +148,9 @@ def main(argv=None) -> int:
     if run.demos is not None:
         print()
         print(qfilter_table(qfilter_along_demos(run, min(args.bins, run.demos.u.shape[1]))))
+        if run.cfg.bc:
+            print()
+            print(gradient_table(actor_gradients(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))))
     return 0
 
 

@@ -54,3 +54,14 @@ def test_her_alone_gets_the_bellman_table_only_and_bc_alone_is_refused(runs, cap
     assert cli.cli(diagnose.main, [runs["bc"]]) == 2
     assert "BC-alone run: it has no critic" in capsys.readouterr().err
     assert cli.cli(diagnose.main, [os.path.join(runs["oe"], "missing")]) == 2
+
+
+def test_table_3_gives_the_rl_and_bc_gradients_weighted_as_the_update_weights_them(runs):
+    import dataclasses
+    run = diagnose.restore(runs["oe"])
+    g = diagnose.actor_gradients(run, 2, np.random.default_rng(3))
+    assert (g["rl"] > 0).all() and (g["bc"] >= 0).all() and (np.abs(g["cos"]) <= 1 + 1e-6).all()
+    run.cfg = dataclasses.replace(run.cfg, lambda1=2 * run.cfg.lambda1)      # twice lambda1: twice the RL norm only
+    doubled = diagnose.actor_gradients(run, 2, np.random.default_rng(3))
+    np.testing.assert_allclose(doubled["rl"], 2 * g["rl"], rtol=1e-5)
+    np.testing.assert_allclose(doubled["bc"], g["bc"], rtol=1e-6)
