@@ -1,0 +1,44 @@
+"""The campaign's stage-1 table (results/stack_search/README.md, between the campaign-stage1 markers):
+for each arm and seed, the 5-evaluation mean of test success at 100k, 200k and 300k env steps and the
+steps run so far, read from the committed curves.  python results/stack_search/stage1.py [--write]"""
+import csv
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ARMS = {  # arm folder: (flags beyond the search's common ones, precision)
+    "qfilter-margin1": ("--qfilter-margin 1", "bf16"),
+    "margin1-fp32": ("--qfilter-margin 1", "fp32"),
+    "margin1-lra3e-4-fp32": ("--qfilter-margin 1 --lr-actor 3e-4", "fp32"),
+    "margin1-lra1e-4-fp32": ("--qfilter-margin 1 --lr-actor 1e-4", "fp32"),
+}
+WINDOW, MARKS = 5, (100_000, 200_000, 300_000)
+
+
+def window_mean(rows, steps):
+    """Mean test success of the WINDOW evaluations ending at `steps`, or '' if the run is not there yet."""
+    upto = [float(r["test_success"]) for r in rows if int(r["env_steps"]) <= steps]
+    return f"{sum(upto[-WINDOW:]) / WINDOW:.2f}" if int(rows[-1]["env_steps"]) >= steps else ""
+
+
+def table() -> str:
+    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k | env steps so far |",
+             "|---|---|---|---:|---:|---:|"]
+    for arm, (flags, precision) in ARMS.items():
+        for name in sorted(f for f in os.listdir(os.path.join(HERE, arm)) if f.endswith(".csv")):
+            with open(os.path.join(HERE, arm, name)) as f:
+                rows = list(csv.DictReader(f))
+            marks = " / ".join(window_mean(rows, m) or "-" for m in MARKS)
+            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {marks} | {int(rows[-1]['env_steps']):,} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    text = table()
+    if "--write" in sys.argv:
+        path = os.path.join(HERE, "README.md")
+        readme = open(path).read()
+        head, rest = readme.split("<!-- campaign-stage1 -->\n")
+        readme = head + "<!-- campaign-stage1 -->\n" + text + "\n" + rest[rest.index("<!-- /campaign-stage1 -->"):]
+        open(path, "w").write(readme)
+    print(text)
