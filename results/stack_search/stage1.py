@@ -11,6 +11,7 @@ ARMS = {  # arm folder: (flags beyond the search's common ones, precision)
     "margin1-fp32": ("--qfilter-margin 1", "fp32"),
     "margin1-lra3e-4-fp32": ("--qfilter-margin 1 --lr-actor 3e-4", "fp32"),
     "margin1-lra1e-4-fp32": ("--qfilter-margin 1 --lr-actor 1e-4", "fp32"),
+    "margin1-lrc3e-4-fp32": ("--qfilter-margin 1 --lr-critic 3e-4", "fp32"),
 }
 WINDOW, MARKS = 5, (100_000, 200_000, 300_000)
 
@@ -25,6 +26,8 @@ def table() -> str:
     lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k | env steps so far |",
              "|---|---|---|---:|---:|---:|"]
     for arm, (flags, precision) in ARMS.items():
+        if not os.path.isdir(os.path.join(HERE, arm)):
+            continue                                    # queued, not yet run
         for name in sorted(f for f in os.listdir(os.path.join(HERE, arm)) if f.endswith(".csv")):
             with open(os.path.join(HERE, arm, name)) as f:
                 rows = list(csv.DictReader(f))
