@@ -38,7 +38,6 @@ import contextlib
 import copy
 import dataclasses
 import io
-import math
 import os
 import sys
 import time
@@ -53,7 +52,7 @@ import demo_file
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 from hardware import native_bf16_matmuls
 from runlog import (  # noqa: F401  (the run's files and errors; cli.py, demos.py and the tests use them as oe.*)
-    CHECKPOINT, CHECKPOINT_FORMAT, DEMO_FIELDS, TIMING_FIELDS, TrainingFault, UsageError, _progress, check_finite,
+    CHECKPOINT, CHECKPOINT_FORMAT, TIMING_FIELDS, TrainingFault, UsageError, _progress, check_finite,
     check_writable, epoch_row, epoch_summary, load_checkpoint, load_run_state, log_tensorboard, run_state,
     save_checkpoint, start_run_dir, success_text, summarise_episodes, tensorboard_writer, write_atomically, write_logs)
 
