@@ -20,7 +20,6 @@ from distributed import barrier, init_from_environment, world
 from hardware import native_bf16_matmuls
 from runlog import check_writable, one_line, write_atomically
 from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
-
                 rollout, success_text, summarise_episodes, train)
 
 

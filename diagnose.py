@@ -24,6 +24,7 @@ Runs without demonstrations get table 1 on the agent's rows only; BC alone (no c
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 import numpy as np
@@ -104,6 +105,7 @@ def actor_gradients(run: oe.Run, n_batches: int, rng: np.random.Generator) -> di
     """Per minibatch: ||lambda1 grad(-J + L2)||, ||lambda2 grad L_BC|| over the actor's parameters, and
     their cosine; the Q-filter (and --qfilter-margin) as Agent.update applies it, on the pre-step critic."""
     agent, cfg = run.agent, run.cfg
+    rl_only = dataclasses.replace(cfg, bc=False)
     params = list(agent.actor.parameters())
     out = {"rl": [], "bc": [], "cos": []}
     for _ in range(n_batches):
@@ -115,8 +117,8 @@ def actor_gradients(run: oe.Run, n_batches: int, rng: np.random.Generator) -> di
             q_pi = agent.critic(x, pi)
             with torch.no_grad():
                 q_demo = agent.critic(x[d], a[d])       # no step here: the pre-step critic's Q(s, a_D) too
-        keep = agent.q_filter(q_demo, q_pi[d].detach(), oe.critic_loss(q_demo, agent.bellman_target(x2[d], r[d])))
-        l_rl = cfg.lambda1 * (-q_pi.mean() + cfg.action_l2 * torch.square(pi).mean())
+        keep = agent.q_filter(q_demo, q_pi[d].detach(), q_demo, agent.bellman_target(x2[d], r[d]))
+        l_rl = oe.actor_loss(q_pi, pi, 0.0, rl_only)            # the update's actor loss, its BC term off
         l_bc = cfg.lambda2 * oe.bc_loss(pi[d], a[d], keep)
         g_rl = torch.cat([g.flatten() for g in torch.autograd.grad(l_rl, params, retain_graph=True)])
         g_bc = torch.cat([g.flatten() for g in torch.autograd.grad(l_bc, params)])

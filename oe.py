@@ -551,7 +551,7 @@ class Agent:
             # Q(s, pi(s)) on every row and Q(s_i, a_i) on the demo rows, in one pass of the critic
             q_both = self.critic(torch.cat([x, x[d]]), torch.cat([pi, a[d]]))
         q_pi, q_demo = q_both[:n], q_both[n:].detach()
-        keep = self.q_filter(q_demo, q_pi[d].detach(), critic_loss(q_sa[d].detach(), y[d]))
+        keep = self.q_filter(q_demo, q_pi[d].detach(), q_sa[d].detach(), y[d])
         l_bc = bc_loss(pi[d], a[d], keep)
         n_demo = len(keep)
         # --bc-mean-kept: lambda2 * N_D / kept = 1 / kept, the mean over the kept rows
@@ -565,14 +565,15 @@ class Agent:
                          q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
         return stats
 
-    def q_filter(self, q_demo: torch.Tensor, q_pi_demo: torch.Tensor, l_q_demo: torch.Tensor) -> torch.Tensor:
+    def q_filter(self, q_demo: torch.Tensor, q_pi_demo: torch.Tensor, q_sa_demo: torch.Tensor,
+                 y_demo: torch.Tensor) -> torch.Tensor:
         """The demo rows whose BC term is kept: the Q-filter (IV-C), or all of them with --no-qfilter;
-        --qfilter-margin k widens it by k sigma_D, sigma_D = sqrt(l_q_demo) the pre-step critic's RMS
-        Bellman error on the demo rows."""
+        --qfilter-margin k widens it by k sigma_D, sigma_D the RMS Bellman error of the pre-step critic
+        (Q(s_i, a_i) against y_i) on the demo rows."""
         if not self.cfg.qfilter:
             return torch.ones_like(q_demo, dtype=torch.bool)
         k = self.cfg.qfilter_margin
-        return q_filter_mask(q_demo, q_pi_demo, k * l_q_demo.sqrt() if k else 0.0)
+        return q_filter_mask(q_demo, q_pi_demo, k * critic_loss(q_sa_demo, y_demo).sqrt() if k else 0.0)
 
     @staticmethod
     def step(net: nn.Module, opt: torch.optim.Optimizer, loss: torch.Tensor):

@@ -1,6 +1,8 @@
 """Bad input, tried as a careless user and as an attacker would: every case ends in one line starting
 `error:`, exit status 2 (1 for a run that cannot go on), no traceback, bounded memory, and nothing in a
 run directory created or changed."""
+import contextlib
+import io
 import json
 import os
 import subprocess
@@ -10,11 +12,13 @@ import zipfile
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import cli
 import demo_file
 import demos
 import oe
+from npz_edits import rewrite
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PICK = "FetchPickAndPlace-v4"
@@ -41,15 +45,6 @@ def one_error_line(stderr: str) -> str:
 def cli_error(capsys, main, args) -> str:
     assert cli.cli(main, args) == 2
     return one_error_line(capsys.readouterr().err)
-
-
-def rewrite(src, dst, **changes):
-    with np.load(src, allow_pickle=False) as f:
-        data = {k: f[k] for k in f.files}
-    for k, v in changes.items():
-        data[k] = v(data[k]) if callable(v) else v
-    np.savez(dst, **data)
-    return str(dst)
 
 
 # -- 2. memory: a small file that declares many episodes ------------------------------------------
@@ -189,9 +184,6 @@ def out_of_range(name: str):
     return [-0.1, 2.0, float("nan")] + ([1.0] if name in cli.IN_0_1_OPEN else [])
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
-
-
 @settings(max_examples=60, deadline=None)
 @given(st.sampled_from([(f.name, v) for f in NUMERIC for v in out_of_range(f.name)]),
        st.sampled_from(["train", "play", "resume"]))
@@ -203,14 +195,13 @@ def test_an_out_of_range_value_in_any_mode_is_one_error_line_and_touches_nothing
     run_dir = d / "run"
     args = {"train": TINY + ["--run-dir", str(run_dir)], "play": ["--play", str(run_dir)],
             "resume": ["--resume", str(run_dir)]}[mode] + [flag, text]
-    err = subprocess_free_error(args)
+    err = in_process_error(args)
     assert err.startswith("error: ") and flag in err, err
     assert not run_dir.exists()
 
 
-def subprocess_free_error(args) -> str:
-    import contextlib
-    import io
+def in_process_error(args) -> str:
+    """cli_error without pytest's capsys, which a hypothesis test cannot take."""
     buf = io.StringIO()
     with contextlib.redirect_stderr(buf), contextlib.redirect_stdout(io.StringIO()):
         assert cli.cli(cli.main, args) == 2
@@ -249,6 +240,10 @@ def test_unwritable_video_and_demo_paths_are_refused_before_any_work(capsys, tmp
                                                                       "--video", "/proc/x.gif"])
 
 
+def disk_full(*args, **kwargs):
+    raise OSError(28, "No space left on device")
+
+
 @pytest.mark.parametrize("target", ["config.json", "progress.csv", "success.png", "events"])
 def test_a_full_disk_while_writing_any_log_is_one_line_and_leaves_no_half_file(capsys, tmp_path, monkeypatch, target):
     import builtins
@@ -256,16 +251,14 @@ def test_a_full_disk_while_writing_any_log_is_one_line_and_leaves_no_half_file(c
 
     def full_disk_open(file, mode="r", *a, **kw):
         if "w" in mode and os.path.basename(str(file)).startswith(os.path.splitext(target)[0] + ".tmp"):
-            raise OSError(28, "No space left on device")
+            disk_full()
         return real_open(file, mode, *a, **kw)
     if target == "events":
         import torch.utils.tensorboard as tb
-        monkeypatch.setattr(tb.SummaryWriter, "add_scalar", lambda *a, **k: (_ for _ in ()).throw(
-            OSError(28, "No space left on device")))
+        monkeypatch.setattr(tb.SummaryWriter, "add_scalar", disk_full)
     elif target == "success.png":
         import plot_results
-        monkeypatch.setattr(plot_results, "plot", lambda *a, **k: (_ for _ in ()).throw(
-            OSError(28, "No space left on device")))
+        monkeypatch.setattr(plot_results, "plot", disk_full)
     else:
         monkeypatch.setattr(builtins, "open", full_disk_open)
     d = tmp_path / "run"
@@ -333,7 +326,7 @@ def test_a_failed_checkpoint_write_names_the_epoch_and_leaves_the_logs_at_the_ch
     import torch
     d = tmp_path / "run"
     assert cli.cli(cli.main, TINY + ["--run-dir", str(d)]) == 0
-    monkeypatch.setattr(torch, "save", lambda *a, **k: (_ for _ in ()).throw(OSError(28, "No space left on device")))
+    monkeypatch.setattr(torch, "save", disk_full)
     assert cli.cli(cli.main, ["--resume", str(d), "--epochs", "2"]) == 1
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith("error: epoch 2: cannot write checkpoint") and "that of epoch 1" in line

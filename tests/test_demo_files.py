@@ -13,6 +13,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import demo_file
 import demos
 import oe
+from npz_edits import rewrite
 
 PICK = "FetchPickAndPlace-v4"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -140,15 +141,6 @@ def npy_bytes_numpy1_protocol2(a):
 
 
 # -- demos checked against the env ---------------------------------------------------------------
-
-def rewrite(src, dst, **changes):
-    with np.load(src, allow_pickle=False) as f:
-        data = {k: f[k] for k in f.files}
-    for k, v in changes.items():
-        data[k] = v(data[k]) if callable(v) else v
-    np.savez(dst, **data)
-    return str(dst)
-
 
 def test_actions_outside_the_action_space_are_refused_but_float_rounding_is_not(pick_file, pick_dims, tmp_path):
     bad = rewrite(pick_file, tmp_path / "bad.npz", actions=lambda a: a * 5.0)

@@ -10,6 +10,7 @@ import cli
 import demo_file
 import demos
 import oe
+from npz_edits import rewrite
 
 PICK = "FetchPickAndPlace-v4"
 
@@ -217,18 +218,6 @@ def test_a_policys_steps_to_success_come_from_the_envs_own_success_flag(pick_env
 
 
 # -- bad demo files: one line naming the problem --------------------------------------------------
-
-def rewrite(src, dst, **changes):
-    with np.load(src, allow_pickle=False) as f:
-        data = {k: f[k] for k in f.files}
-    for k, v in changes.items():
-        if v is None:
-            del data[k]
-        else:
-            data[k] = v(data[k]) if callable(v) else v
-    np.savez(dst, **data)
-    return str(dst)
-
 
 @pytest.mark.parametrize("changes, message", [
     ({"actions": lambda a: a[:, :, :3]}, "actions has shape"),
