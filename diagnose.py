@@ -3,7 +3,7 @@
     python diagnose.py runs/stack2/oe-s0                  # a run dir (or its checkpoint.pt)
     python diagnose.py runs/stack2/oe-s0 --bins 10 --batches 20
 
-reads the run's checkpoint (networks, replay buffer R, and its demonstrations R_D) and prints two
+reads the run's checkpoint (networks, replay buffer R, and its demonstrations R_D) and prints four
 markdown tables:
 
 1. The critic's squared Bellman error (Q(s, a) - y)^2 on minibatches drawn exactly as training draws
@@ -18,6 +18,13 @@ markdown tables:
    lambda1 * grad(-J + action L2) (the RL term) and of lambda2 * grad L_BC (the Q-filter applied), and
    the cosine between them: how much the critic's gradient moves the actor next to cloning, and
    whether it pulls the same way.
+4. The critic's ranking of whole episodes, each on its own goal: V(s_t) = Q(s_t, pi(s_t)) on the
+   demonstrations and on the agent's latest episodes (split by whether they end with the goal met;
+   with resets some of them start from demonstration states),
+   beside the return the episode then collected, and the AUC of V at the same time step: how often a
+   state of a successful agent episode, or of a demonstration, is valued above one of a failing agent
+   episode. An AUC near 0.5 says the critic cannot tell the states that lead to success from those
+   that do not, whatever its Bellman error.
 
 Runs without demonstrations get table 1 on the agent's rows only; BC alone (no critic) is refused.
 """
@@ -35,6 +42,7 @@ import demos
 import oe
 
 WORST_FRACTION = 0.01        # the "worst 1% of rows" of table 1
+LATEST_EPISODES = 500        # the agent episodes of table 4: the latest, the policy's own
 DIAGNOSIS_SEED = 0           # the minibatches of table 1 are the same on every call
 
 
@@ -135,6 +143,66 @@ def gradient_table(g: dict) -> str:
          ("cos", "cosine between them"))] + [f"\nRL / BC norm ratio: {g['rl'].mean() / max(g['bc'].mean(), 1e-12):.3g}"])
 
 
+def episode_values(run: oe.Run, data: dict, episodes: np.ndarray) -> dict:
+    """For the given episodes of a buffer's data, on their own goals: V(s_t) = Q(s_t, pi(s_t)), the
+    return collected from t to the episode's end (sum of gamma^k r_{t+k}) and whether the goal is met at
+    its end."""
+    agent, T = run.agent, data["u"].shape[1]
+    o, g = data["o"][episodes, :T], data["g"][episodes]
+    r = np.asarray(run.reward_fn(data["ag"][episodes, 1:], g), np.float64).reshape(len(episodes), T)
+    x = agent.inputs(o.reshape(-1, o.shape[-1]), g.reshape(-1, g.shape[-1]))
+    with torch.no_grad(), agent.autocast():
+        v = agent.critic(x, agent.actor(x)).float().numpy().reshape(len(episodes), T)
+    to_go = np.zeros_like(r)
+    for t in reversed(range(T)):
+        to_go[:, t] = r[:, t] + (run.cfg.gamma * to_go[:, t + 1] if t + 1 < T else 0.0)
+    return {"v": v, "to_go": to_go, "success": r[:, -1] == 0}
+
+
+def auc_by_step(higher: np.ndarray, lower: np.ndarray) -> float:
+    """P(V of a row of `higher` > V of a row of `lower`) at the same time step (columns), averaged
+    over the steps: the Mann-Whitney statistic from the ranks of the pooled values."""
+    if not len(higher) or not len(lower):
+        return float("nan")
+    aucs = []
+    for t in range(higher.shape[1]):
+        pooled = np.concatenate([higher[:, t], lower[:, t]])
+        ranks = np.empty(len(pooled))
+        ranks[np.argsort(pooled, kind="stable")] = np.arange(1, len(pooled) + 1)
+        n_hi = len(higher)
+        aucs.append((ranks[:n_hi].sum() - n_hi * (n_hi + 1) / 2) / (n_hi * len(lower)))
+    return float(np.mean(aucs))
+
+
+def critic_ranking(run: oe.Run) -> dict:
+    """Table 4's groups: the demonstrations, and the latest agent episodes by outcome."""
+    buf = run.buffer
+    latest = (buf.next - 1 - np.arange(min(LATEST_EPISODES, buf.size))) % buf.max_episodes
+    agent = episode_values(run, buf.data, latest)
+    groups = {"agent episodes, goal met at the end": {k: v[agent["success"]] for k, v in agent.items()},
+              "agent episodes, goal not met": {k: v[~agent["success"]] for k, v in agent.items()}}
+    if run.demo_buf is not None:
+        groups = {"demonstrations": episode_values(run, run.demo_buf.data, np.arange(run.demo_buf.size)), **groups}
+    return groups
+
+
+def ranking_table(groups: dict) -> str:
+    T = next(iter(groups.values()))["v"].shape[1]
+    half = T // 2
+    lines = [f"| episodes | n | V(s_t), t < {half} | V(s_t), t >= {half} | return collected from t, mean |",
+             "|---|---:|---:|---:|---:|"]
+    for name, g in groups.items():
+        cells = [f"{g['v'][:, :half].mean():.2f}", f"{g['v'][:, half:].mean():.2f}", f"{g['to_go'].mean():.2f}"] \
+            if len(g["v"]) else ["", "", ""]
+        lines.append(f"| {name} | {len(g['v'])} | " + " | ".join(cells) + " |")
+    fail = groups["agent episodes, goal not met"]["v"]
+    lines.append(f"\nAUC of V at the same step against the failing agent episodes: successful agent episodes "
+                 f"{auc_by_step(groups['agent episodes, goal met at the end']['v'], fail):.2f}"
+                 + (f", demonstrations {auc_by_step(groups['demonstrations']['v'], fail):.2f}"
+                    if "demonstrations" in groups else ""))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("run", help="a run dir of oe.py, or its checkpoint.pt")
@@ -153,6 +221,8 @@ def main(argv=None) -> int:
         if run.cfg.bc:
             print()
             print(gradient_table(actor_gradients(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))))
+    print()
+    print(ranking_table(critic_ranking(run)))
     return 0
 
 

@@ -1,9 +1,11 @@
-"""diagnose.py: it measures the critic's training loss itself, and profiles the Q-filter along the demos."""
+"""diagnose.py: it measures the critic's training loss itself, profiles the Q-filter along the demos, and
+asks whether the critic values the states of successful episodes above those of failing ones."""
 import copy
 import os
 
 import numpy as np
 import pytest
+import torch
 
 import cli
 import demos
@@ -47,10 +49,11 @@ def test_table_2_covers_every_demo_step_once_with_fractions_and_nonnegative_erro
     assert all(0.0 <= b["kept"] <= 1.0 and b["bc_error"] >= 0.0 for b in bins)
 
 
-def test_her_alone_gets_the_bellman_table_only_and_bc_alone_is_refused(runs, capsys):
+def test_her_alone_gets_the_bellman_and_ranking_tables_only_and_bc_alone_is_refused(runs, capsys):
     assert diagnose.main([runs["her"], "--batches", "2"]) == 0
     out = capsys.readouterr().out
     assert "agent rows (R)" in out and "demo rows" not in out and "Q-filter keeps" not in out
+    assert "goal not met" in out and "demonstrations" not in out
     assert cli.cli(diagnose.main, [runs["bc"]]) == 2
     assert "BC-alone run: it has no critic" in capsys.readouterr().err
     assert cli.cli(diagnose.main, [os.path.join(runs["oe"], "missing")]) == 2
@@ -65,3 +68,31 @@ def test_table_3_gives_the_rl_and_bc_gradients_weighted_as_the_update_weights_th
     doubled = diagnose.actor_gradients(run, 2, np.random.default_rng(3))
     np.testing.assert_allclose(doubled["rl"], 2 * g["rl"], rtol=1e-5)
     np.testing.assert_allclose(doubled["bc"], g["bc"], rtol=1e-6)
+
+
+def test_table_4_values_each_episode_on_its_own_goal_beside_the_return_it_collected(runs):
+    run = diagnose.restore(runs["oe"])
+    data, episodes = run.buffer.data, np.arange(run.buffer.size)
+    ep = diagnose.episode_values(run, data, episodes)
+    T = data["u"].shape[1]
+    r = run.reward_fn(data["ag"][episodes, 1:], data["g"][episodes]).reshape(len(episodes), T)
+    np.testing.assert_allclose(ep["to_go"][:, -1], r[:, -1])
+    np.testing.assert_allclose(ep["to_go"][:, :-1], r[:, :-1] + run.cfg.gamma * ep["to_go"][:, 1:])
+    assert (ep["success"] == (r[:, -1] == 0)).all()
+    x = run.agent.inputs(data["o"][0, 3:4], data["g"][0, 3:4])
+    with torch.no_grad():
+        assert ep["v"][0, 3] == pytest.approx(run.agent.critic(x, run.agent.actor(x)).item(), rel=1e-5)
+    groups = diagnose.critic_ranking(run)
+    assert len(groups["demonstrations"]["v"]) == 3
+    assert sum(len(groups[k]["v"]) for k in groups if k.startswith("agent")) == run.buffer.size
+
+
+def test_the_auc_is_the_chance_that_the_first_group_is_valued_higher_at_the_same_step():
+    low, high = np.zeros((4, 3)), np.ones((5, 3))
+    assert diagnose.auc_by_step(high, low) == 1.0 and diagnose.auc_by_step(low, high) == 0.0
+    rng = np.random.default_rng(0)
+    same = rng.normal(size=(2000, 2))
+    assert diagnose.auc_by_step(same[:1000], same[1000:]) == pytest.approx(0.5, abs=0.03)
+    steps_differ = np.array([[0.0, 5.0]]), np.array([[1.0, 1.0]])   # above at step 1 only, not across steps
+    assert diagnose.auc_by_step(*steps_differ) == 0.5
+    assert np.isnan(diagnose.auc_by_step(np.zeros((0, 3)), low))

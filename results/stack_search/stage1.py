@@ -1,19 +1,24 @@
 """The campaign's stage-1 table (results/stack_search/README.md, between the campaign-stage1 markers):
-for each arm and seed, the 5-evaluation mean of test success at 100k, 200k and 300k env steps and the
-steps run so far, read from the committed curves.  python results/stack_search/stage1.py [--write]"""
+for each arm and seed, the 5-evaluation mean of test success at 100k, 200k, 300k and 500k env steps and
+the steps run so far, read from the committed curves (the paper's form, --no-qfilter and BC alone from
+results/stack2, fp32 at the search's settings, as references).  python results/stack_search/stage1.py [--write]"""
 import csv
 import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-ARMS = {  # arm folder: (flags beyond the search's common ones, precision)
+ARMS = {  # arm folder, from here: (flags beyond the search's common ones, precision)
+    "../stack2/oe": ("(the paper's form)", "fp32"),
+    "../stack2/no-qfilter": ("--no-qfilter", "fp32"),
+    "../stack2/bc-only": ("--bc-only", "fp32"),
     "qfilter-margin1": ("--qfilter-margin 1", "bf16"),
     "margin1-fp32": ("--qfilter-margin 1", "fp32"),
     "margin1-lra3e-4-fp32": ("--qfilter-margin 1 --lr-actor 3e-4", "fp32"),
     "margin1-lra1e-4-fp32": ("--qfilter-margin 1 --lr-actor 1e-4", "fp32"),
     "margin1-lrc3e-4-fp32": ("--qfilter-margin 1 --lr-critic 3e-4", "fp32"),
+    "bc-only-lra3e-4-fp32": ("--bc-only --lr-actor 3e-4", "fp32"),
 }
-WINDOW, MARKS = 5, (100_000, 200_000, 300_000)
+WINDOW, MARKS = 5, (100_000, 200_000, 300_000, 500_000)
 
 
 def window_mean(rows, steps):
@@ -23,7 +28,7 @@ def window_mean(rows, steps):
 
 
 def table() -> str:
-    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k | env steps so far |",
+    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k | env steps so far |",
              "|---|---|---|---:|---:|---:|"]
     for arm, (flags, precision) in ARMS.items():
         if not os.path.isdir(os.path.join(HERE, arm)):
