@@ -17,6 +17,8 @@ ARMS = {  # arm folder, from here: (flags beyond the search's common ones, preci
     "margin1-lra1e-4-fp32": ("--qfilter-margin 1 --lr-actor 1e-4", "fp32"),
     "margin1-lrc3e-4-fp32": ("--qfilter-margin 1 --lr-critic 3e-4", "fp32"),
     "bc-only-lra3e-4-fp32": ("--bc-only --lr-actor 3e-4", "fp32"),
+    "no-qfilter-lra3e-4-fp32": ("--no-qfilter --lr-actor 3e-4", "fp32"),
+    "lra3e-4-fp32": ("--lr-actor 3e-4 (the paper's filter)", "fp32"),
 }
 WINDOW, MARKS = 5, (100_000, 200_000, 300_000, 500_000)
 
