@@ -1,5 +1,5 @@
 """The campaign's stage-1 table (results/stack_search/README.md, between the campaign-stage1 markers):
-for each arm and seed, the 5-evaluation mean of test success at 100k, 200k, 300k and 500k env steps and
+for each arm and seed, the 5-evaluation mean of test success at 100k, 200k, 300k, 500k and 1M env steps and
 the steps run so far, read from the committed curves (the paper's form, --no-qfilter and BC alone from
 results/stack2, fp32 at the search's settings, as references).  python results/stack_search/stage1.py [--write]"""
 import csv
@@ -20,7 +20,7 @@ ARMS = {  # arm folder, from here: (flags beyond the search's common ones, preci
     "no-qfilter-lra3e-4-fp32": ("--no-qfilter --lr-actor 3e-4", "fp32"),
     "lra3e-4-fp32": ("--lr-actor 3e-4 (the paper's filter)", "fp32"),
 }
-WINDOW, MARKS = 5, (100_000, 200_000, 300_000, 500_000)
+WINDOW, MARKS = 5, (100_000, 200_000, 300_000, 500_000, 1_000_000)
 
 
 def window_mean(rows, steps):
@@ -30,7 +30,7 @@ def window_mean(rows, steps):
 
 
 def table() -> str:
-    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k | env steps so far |",
+    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k / 1M | env steps so far |",
              "|---|---|---|---:|---:|---:|"]
     for arm, (flags, precision) in ARMS.items():
         if not os.path.isdir(os.path.join(HERE, arm)):
