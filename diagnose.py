@@ -153,25 +153,20 @@ def episode_values(run: oe.Run, data: dict, episodes: np.ndarray) -> dict:
     x = agent.inputs(o.reshape(-1, o.shape[-1]), g.reshape(-1, g.shape[-1]))
     with torch.no_grad(), agent.autocast():
         v = agent.critic(x, agent.actor(x)).float().numpy().reshape(len(episodes), T)
-    to_go = np.zeros_like(r)
-    for t in reversed(range(T)):
-        to_go[:, t] = r[:, t] + (run.cfg.gamma * to_go[:, t + 1] if t + 1 < T else 0.0)
+    to_go = r.copy()
+    for t in reversed(range(T - 1)):
+        to_go[:, t] += run.cfg.gamma * to_go[:, t + 1]
     return {"v": v, "to_go": to_go, "success": r[:, -1] == 0}
 
 
 def auc_by_step(higher: np.ndarray, lower: np.ndarray) -> float:
     """P(V of a row of `higher` > V of a row of `lower`) at the same time step (columns), averaged
     over the steps: the Mann-Whitney statistic from the ranks of the pooled values."""
-    if not len(higher) or not len(lower):
+    n_hi, n_lo = len(higher), len(lower)
+    if not n_hi or not n_lo:
         return float("nan")
-    aucs = []
-    for t in range(higher.shape[1]):
-        pooled = np.concatenate([higher[:, t], lower[:, t]])
-        ranks = np.empty(len(pooled))
-        ranks[np.argsort(pooled, kind="stable")] = np.arange(1, len(pooled) + 1)
-        n_hi = len(higher)
-        aucs.append((ranks[:n_hi].sum() - n_hi * (n_hi + 1) / 2) / (n_hi * len(lower)))
-    return float(np.mean(aucs))
+    ranks = np.concatenate([higher, lower]).argsort(0, kind="stable").argsort(0) + 1   # per step, from 1
+    return float(((ranks[:n_hi].sum(0) - n_hi * (n_hi + 1) / 2) / (n_hi * n_lo)).mean())
 
 
 def critic_ranking(run: oe.Run) -> dict:
