@@ -21,16 +21,28 @@ cmd="$launch oe.py $* --seed $seed --no-progress"
 start=$(date -u +%FT%TZ); t0=$(date +%s)
 # a resume runs to the --epochs the command asks for (so a finished run can be extended)
 epochs=$(printf '%s\n' "$@" | grep -A1 -x -- --epochs | tail -n +2 | head -1)
+seed_file() {  # the curve so far and how it was made; $1: the wall line
+  [ -f "$dir/progress.csv" ] || return 0
+  cp "$dir/progress.csv" "$out/seed$seed.csv.tmp" && mv "$out/seed$seed.csv.tmp" "$out/seed$seed.csv"
+  cat > "$out/seed$seed.txt" <<INFO
+command: $cmd
+commit:  $commit
+machine: $(uname -n), $(nproc) cores, $(python -c 'import platform; print(platform.processor() or platform.machine())'), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')
+started: $start
+wall:    $1
+INFO
+}
+# while it trains, the curve is copied after every epoch, so that a session that ends mid-run
+# still leaves the curve so far in results/ (marked IN FLIGHT) to commit
+( while sleep "${OE_COPY_EVERY:-60}"; do
+    seed_file "IN FLIGHT since $start, $(( $(date +%s) - t0 )) s so far; resume with the same command"
+  done ) &
+copier=$!
+trap 'kill $copier 2>/dev/null' EXIT
 if [ -f "$dir/checkpoint.pt" ]; then
   (cd "$snap" && $launch oe.py --resume "$dir" ${epochs:+--epochs "$epochs"} --no-progress)
 else
   (cd "$snap" && $launch oe.py "$@" --seed "$seed" --run-dir "$dir" --no-progress)
 fi
-cp "$dir/progress.csv" "$out/seed$seed.csv"
-cat > "$out/seed$seed.txt" <<INFO
-command: $cmd
-commit:  $commit
-machine: $(uname -n), $(nproc) cores, $(python -c 'import platform; print(platform.processor() or platform.machine())'), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1
-started: $start
-wall:    $(( $(date +%s) - t0 )) s (this invocation; see wall_s in the CSV for the run's training time)
-INFO
+kill $copier 2>/dev/null || true
+seed_file "$(( $(date +%s) - t0 )) s (this invocation; see wall_s in the CSV for the run's training time)"

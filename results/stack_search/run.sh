@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The FetchStack2 search (issue 18): one factor at a time against the defaults, sparse reward, 100
 # scripted demos, 50 test episodes per epoch, epochs of 50 cycles (2 episodes of 100 steps, 40
-# optimisation steps each) = 10k env steps per epoch, every run in --precision bf16 (the speed issue's
-# step, whose learning equivalence is checked in results/pick_and_place_bf16).
+# optimisation steps each) = 10k env steps per epoch, every run in --precision auto: bf16 where the CPU
+# has it natively (the speed issue's step, whose learning equivalence is checked in
+# results/pick_and_place_bf16), fp32 elsewhere; the seed file's machine line and the CSV say which.
 # Usage: results/stack_search/run.sh ARM EPOCHS SEED... [-- extra oe.py flags]
 #   ARM names the folder (results/stack_search/ARM); the flags after -- are the arm's factor.
 set -eu
@@ -12,5 +13,5 @@ while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
 [ $# -gt 0 ] && shift
 for seed in "${seeds[@]}"; do
   results/run.sh stack_search "$arm" "$seed" --env FetchStack2 --epochs "$epochs" --cycles 50 --test-episodes 50 \
-    --precision bf16 "$@"
+    --precision auto "$@"
 done
