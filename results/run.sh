@@ -27,7 +27,7 @@ seed_file() {  # the curve so far and how it was made; $1: the wall line
   cat > "$out/seed$seed.txt" <<INFO
 command: $cmd
 commit:  $commit
-machine: $(uname -n), $(nproc) cores, $(python -c 'import platform; print(platform.processor() or platform.machine())'), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')
+machine: $(uname -n), $(nproc) cores, $(sed -n 's/^model name[[:space:]]*: //p' /proc/cpuinfo | head -1) (cpu family $(sed -n 's/^cpu family[[:space:]]*: //p' /proc/cpuinfo | head -1), model $(sed -n 's/^model[[:space:]]*: //p' /proc/cpuinfo | head -1)), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')
 started: $start
 wall:    $1
 INFO
