@@ -1,6 +1,7 @@
 """The campaign's stage-1 table (results/stack_search/README.md, between the campaign-stage1 markers):
 for each arm and seed, the 5-evaluation mean of test success at 100k, 200k, 300k, 500k and 1M env steps and
-the steps run so far, read from the committed curves (the paper's form, --no-qfilter and BC alone from
+the share of demo rows the Q-filter kept (mean over the run: 1.00 means it filtered nothing) and the
+steps run so far, read from the committed curves (the paper's form, --no-qfilter and BC alone from
 results/stack2, fp32 at the search's settings, as references).  python results/stack_search/stage1.py [--write]"""
 import csv
 import os
@@ -29,9 +30,15 @@ def window_mean(rows, steps):
     return f"{sum(upto[-WINDOW:]) / WINDOW:.2f}" if int(rows[-1]["env_steps"]) >= steps else ""
 
 
+def kept_share(rows) -> str:
+    """Mean share of the demo rows the Q-filter kept over the run's epochs; '-' for BC alone (no filter)."""
+    kept = [float(r["qfilter_accept"]) for r in rows if r["qfilter_accept"] not in ("", "nan")]
+    return f"{sum(kept) / len(kept):.3f}" if kept else "-"
+
+
 def table() -> str:
-    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k / 1M | env steps so far |",
-             "|---|---|---|---:|---:|---:|"]
+    lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k / 1M "
+             "| demo rows kept | env steps so far |", "|---|---|---|---:|---:|---:|---:|"]
     for arm, (flags, precision) in ARMS.items():
         if not os.path.isdir(os.path.join(HERE, arm)):
             continue                                    # queued, not yet run
@@ -39,7 +46,8 @@ def table() -> str:
             with open(os.path.join(HERE, arm, name)) as f:
                 rows = list(csv.DictReader(f))
             marks = " / ".join(window_mean(rows, m) or "-" for m in MARKS)
-            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {marks} | {int(rows[-1]['env_steps']):,} |")
+            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {marks} | {kept_share(rows)} "
+                         f"| {int(rows[-1]['env_steps']):,} |")
     return "\n".join(lines)
 
 
