@@ -19,19 +19,30 @@ def success_curve(run_dir):
         return [float(r["test_success"]) for r in csv.DictReader(f)]
 
 
-def test_dqn_with_her_final_solves_15_bits_and_dqn_alone_does_not(tmp_path):
+# Each claim is its own test (HER solves it; the same budget without HER does not), so that pytest's
+# workers (-n 2, pytest.ini) run the two halves side by side.
+
+def test_dqn_with_her_final_solves_15_bits(tmp_path):
     cli.main(BITFLIP15 + ["--run-dir", str(tmp_path / "her")])
-    cli.main(BITFLIP15 + ["--no-her", "--run-dir", str(tmp_path / "dqn")])
-    her, dqn = success_curve(tmp_path / "her"), success_curve(tmp_path / "dqn")
+    her = success_curve(tmp_path / "her")
     assert her[-1] >= 0.9, her
+
+
+def test_dqn_alone_never_solves_15_bits_in_the_same_budget(tmp_path):
+    cli.main(BITFLIP15 + ["--no-her", "--run-dir", str(tmp_path / "dqn")])
+    dqn = success_curve(tmp_path / "dqn")
     assert max(dqn) <= 0.1, dqn
 
 
-def test_her_solves_10_bit_flipping_and_ddpg_alone_does_not(tmp_path):
+def test_ddpg_with_her_solves_10_bit_flipping(tmp_path):
     cli.main(BITFLIP + ["--run-dir", str(tmp_path / "her")])
-    cli.main(BITFLIP + ["--no-her", "--run-dir", str(tmp_path / "ddpg")])
-    her, ddpg = success_curve(tmp_path / "her"), success_curve(tmp_path / "ddpg")
+    her = success_curve(tmp_path / "her")
     assert max(her[-3:]) >= 0.9 and min(her[-3:]) >= 0.8, her
+
+
+def test_ddpg_alone_never_solves_10_bit_flipping_in_the_same_budget(tmp_path):
+    cli.main(BITFLIP + ["--no-her", "--run-dir", str(tmp_path / "ddpg")])
+    ddpg = success_curve(tmp_path / "ddpg")
     assert max(ddpg) <= 0.1, ddpg
 
 
