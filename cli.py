@@ -42,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", metavar="FILE", help="with --play: render --video-episodes test episodes to an .mp4 "
                    "or .gif (border green on success, red on failure) instead of scoring")
     p.add_argument("--video-episodes", type=int, default=3, help="episodes in the --video")
+    p.add_argument("--target-policy", action="store_true", help="with --play or --video: the target networks "
+                   "act (the Polyak average the critic's targets use) instead of the trained ones")
     return p
 
 
@@ -163,7 +165,7 @@ def play_test_episodes(envs: list, agent, dims: dict, n_episodes: int, rng: np.r
             "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
 
 
-def play(path: str, given: dict) -> dict:
+def play(path: str, given: dict, target_policy: bool = False) -> dict:
     """Test a saved policy: its success rate and the median step at which successful episodes first
     met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
     ckpt = checkpoint_for(path, given)
@@ -173,8 +175,9 @@ def play(path: str, given: dict) -> dict:
     run = Run(cfg)
     if ckpt["dims"] != run.dims:
         raise UsageError(f"checkpoint {path} has dimensions {ckpt['dims']}, env has {run.dims}")
-    load_agent(run, ckpt, path)
-    print(f"playing {cfg.test_episodes} test episodes of {path} ({env_id(cfg.env)})", file=sys.stderr, flush=True)
+    load_agent(run, ckpt, path, target_policy)
+    print(f"playing {cfg.test_episodes} test episodes of {path} ({env_id(cfg.env)})"
+          f"{', its target policy' if target_policy else ''}", file=sys.stderr, flush=True)
     episodes = play_test_episodes(run.eval_envs, run.agent, run.dims, cfg.test_episodes, run.rng)
     result = summarise_episodes(episodes["success"], episodes["first_success"])
     stack = run.eval_envs[0].unwrapped
@@ -184,23 +187,29 @@ def play(path: str, given: dict) -> dict:
     return result
 
 
-def load_agent(run: Run, ckpt: dict, path: str):
-    """The checkpoint's networks and normalisers into run.agent, or one line saying why they do not fit."""
+def load_agent(run: Run, ckpt: dict, path: str, target_policy: bool = False):
+    """The checkpoint's networks and normalisers into run.agent, or one line saying why they do not fit.
+    target_policy: each trained network then takes its target's weights, so that the Polyak average
+    theta' acts (it trails theta by about 1 / (1 - polyak) cycles, smoothing the last updates' swings)."""
     try:
         run.agent.load_state_dict(ckpt["agent"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
         raise UsageError(f"checkpoint {path}: its agent does not fit the networks of its config "
                          f"({type(e).__name__}: {e})".splitlines()[0]) from None
+    if target_policy:
+        for name in run.agent.NETWORKS[:len(run.agent.NETWORKS) // 2]:
+            getattr(run.agent, name).load_state_dict(getattr(run.agent, name + "_targ").state_dict())
+        run.agent.refresh_acting_weights()
 
 
-def play_video(path: str, given: dict, video_path: str, episodes: int) -> list:
+def play_video(path: str, given: dict, video_path: str, episodes: int, target_policy: bool = False) -> list:
     """Render `episodes` deterministic test episodes of a saved policy to video_path; their successes."""
     import video
     ckpt = checkpoint_for(path, given)
     cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", device="cpu",
                               **{k: v for k, v in given.items() if k == "seed"})
     run = Run(cfg)
-    load_agent(run, ckpt, path)
+    load_agent(run, ckpt, path, target_policy)
     env = make_env(cfg, render_size=video.SIZE)
 
     def policy(obs):
@@ -234,6 +243,8 @@ def main(argv=None) -> int:
     check_ranges(given)                 # in every mode: --play and --resume take flags too
     if args.video and not args.play:
         raise UsageError("--video renders a saved policy: give it with --play RUN_DIR")
+    if args.target_policy and not args.play:
+        raise UsageError("--target-policy chooses which saved policy --play tests: give it with --play RUN_DIR")
     if args.play and args.video:
         if os.path.splitext(args.video)[1].lower() not in (".mp4", ".gif"):
             raise UsageError(f"--video writes .mp4 or .gif, not {args.video}")
@@ -244,11 +255,11 @@ def main(argv=None) -> int:
             raise UsageError("--video-episodes must be at least 1")
         import video
         video.use_offscreen_gl()
-        successes = play_video(args.play, given, args.video, args.video_episodes)
+        successes = play_video(args.play, given, args.video, args.video_episodes, args.target_policy)
         print(f"video: {len(successes)} episodes, {sum(successes)} successful -> {args.video}")
         return 0
     if args.play:
-        result = play(args.play, given)
+        result = play(args.play, given, args.target_policy)
         print("test " + success_text(result))
         if "blocks_in_place" in result:
             print("blocks in place at the end, bottom first: " + " ".join(f"{f:.2f}" for f in result["blocks_in_place"]))

@@ -85,6 +85,25 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
     assert "median steps to success" in r.stdout
 
 
+@pytest.mark.parametrize("agent", ["ddpg", "dqn"])
+def test_play_with_target_policy_tests_the_target_networks_weights(tmp_path, agent):
+    d = tmp_path / "run"
+    flags = TINY if agent == "ddpg" else [f for f in TINY if f != "--no-discrete-bitflip"]
+    cli.main(flags + ["--epochs", "1", "--run-dir", str(d)])
+    ckpt = oe.load_checkpoint(str(d))
+    cfg = oe.Config(**{**ckpt["config"], "demos": "none"})
+    trained, target = ("actor", "actor_targ") if agent == "ddpg" else ("q", "q_targ")
+    for target_policy, source in ((False, trained), (True, target)):
+        run = oe.Run(cfg)
+        cli.load_agent(run, ckpt, str(d), target_policy)
+        acting = dict(getattr(run.agent, trained).state_dict())
+        assert all(torch.equal(acting[k], ckpt["agent"][source][k]) for k in acting), (target_policy, source)
+    assert not all(torch.equal(ckpt["agent"][trained][k], ckpt["agent"][target][k]) for k in acting)
+    r = run_cli("--play", str(d), "--target-policy")
+    assert r.returncode == 0 and r.stdout.startswith("test success"), r.stderr
+    assert "its target policy" in r.stderr
+
+
 def test_when_no_episode_succeeds_the_median_steps_to_success_is_none_not_nan():
     never = oe.summarise_episodes(np.zeros(4), np.full(4, np.nan))
     assert oe.success_text(never) == "success 0.000 over 4 episodes, median steps to success none"
@@ -165,6 +184,7 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--env", "BitFlip", "--demos", "some.npz"], ["DQN", "--no-discrete-bitflip"]),
     (["--env", "FetchReach", "--bc-mean-kept"], ["--bc-mean-kept", "demonstrations"]),
     (["--demos", "/nonexistent.npz", "--epochs", "1"], ["no demo file"]),
+    (["--target-policy", "--epochs", "1"], ["--target-policy", "--play"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)
