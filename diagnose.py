@@ -13,7 +13,11 @@ markdown tables:
 2. Along the demonstrations, in bins of their time steps and with each demo's own goal: the fraction
    of demo actions the Q-filter keeps (Q(s, a_D) > Q(s, pi(s))), the mean margin Q(s, a_D) - Q(s, pi(s)),
    and the mean BC error ||pi(s) - a_D||^2. It shows in which phase of the task the filter drops the
-   demonstrator's actions, and by how much the critic prefers the policy's own.
+   demonstrator's actions, and by how much the critic prefers the policy's own. Beside them, whether
+   the filter's verdict is only the critic's local slope: the share of rows where the sign of the
+   margin is that of its first-order term -grad_a Q(s, a_D) . (pi(s) - a_D), and the cosine between
+   grad_a Q and pi(s) - a_D. A share near 1 with a cosine near 0 says the filter decides by the slope
+   of Q along the actor's small fitting error, whose direction is unrelated to the critic's: a coin flip.
 3. The actor's two gradients on training minibatches, as the update computes them: the norm of
    lambda1 * grad(-J + action L2) (the RL term) and of lambda2 * grad L_BC (the Q-filter applied), and
    the cosine between them: how much the critic's gradient moves the actor next to cloning, and
@@ -89,23 +93,30 @@ def qfilter_along_demos(run: oe.Run, n_bins: int) -> list[dict]:
     demos, agent = run.demos, run.agent
     E, T = demos.u.shape[:2]
     x = agent.inputs(demos.o[:, :T].reshape(E * T, -1), demos.g.reshape(E * T, -1))
-    a = torch.from_numpy(np.asarray(demos.u, np.float32).reshape(E * T, -1))
+    a = torch.from_numpy(np.asarray(demos.u, np.float32).reshape(E * T, -1)).requires_grad_(True)
+    q_demo = agent.critic(x, a)
+    slope, = torch.autograd.grad(q_demo.sum(), a)          # grad_a Q(s, a) at a = a_D, per row
     with torch.no_grad():
         pi = agent.actor(x)
-        q_demo, q_pi = agent.critic(x, a), agent.critic(x, pi)
+        q_pi, q_demo, a = agent.critic(x, pi), q_demo.detach(), a.detach()
+        first_order = -(slope * (pi - a)).sum(-1)          # Q(s, a_D) - Q(s, pi) to first order in pi - a_D
+        cosine = torch.nn.functional.cosine_similarity(slope, pi - a, dim=-1)
     keep = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(E, T)
     margin = (q_demo - q_pi).numpy().reshape(E, T)
+    by_slope = (np.sign(first_order.numpy()) == np.sign(margin.ravel())).reshape(E, T)
+    cosine = cosine.numpy().reshape(E, T)
     bc_err = (pi - a).square().sum(-1).numpy().reshape(E, T)
     edges = np.linspace(0, T, n_bins + 1).round().astype(int)
     return [{"steps": (int(lo), int(hi) - 1), "kept": keep[:, lo:hi].mean(), "margin": margin[:, lo:hi].mean(),
-             "bc_error": bc_err[:, lo:hi].mean()} for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+             "bc_error": bc_err[:, lo:hi].mean(), "by_slope": by_slope[:, lo:hi].mean(),
+             "cosine": cosine[:, lo:hi].mean()} for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
 
 
 def qfilter_table(bins: list[dict]) -> str:
-    lines = ["| demo steps | Q-filter keeps | mean Q(s,a_D) - Q(s,pi(s)) | mean \\|\\|pi(s) - a_D\\|\\|^2 |",
-             "|---|---:|---:|---:|"]
-    lines += [f"| {b['steps'][0]}-{b['steps'][1]} | {b['kept']:.2f} | {b['margin']:+.3f} | {b['bc_error']:.4f} |"
-              for b in bins]
+    lines = ["| demo steps | Q-filter keeps | mean Q(s,a_D) - Q(s,pi(s)) | mean \\|\\|pi(s) - a_D\\|\\|^2 "
+             "| verdict = sign of the slope term | cos(grad_a Q, pi(s) - a_D) |", "|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| {b['steps'][0]}-{b['steps'][1]} | {b['kept']:.2f} | {b['margin']:+.3f} | {b['bc_error']:.4f} "
+              f"| {b['by_slope']:.2f} | {b['cosine']:+.2f} |" for b in bins]
     return "\n".join(lines)
 
 

@@ -47,6 +47,33 @@ def test_table_2_covers_every_demo_step_once_with_fractions_and_nonnegative_erro
     assert all(nxt[0] == prev[1] + 1 for prev, nxt in zip(steps, steps[1:]))     # no step twice, none left out
     assert max(hi - lo for lo, hi in steps) - min(hi - lo for lo, hi in steps) <= 1
     assert all(0.0 <= b["kept"] <= 1.0 and b["bc_error"] >= 0.0 for b in bins)
+    assert all(0.0 <= b["by_slope"] <= 1.0 and -1.0 <= b["cosine"] <= 1.0 for b in bins)
+
+
+def test_table_2s_slope_term_is_the_margins_first_order_term():
+    """On a critic linear in the action, Q(s, a_D) - Q(s, pi) is its first-order term exactly: the
+    verdict is the slope's on every row, and the cosine is that of the slope with pi - a_D."""
+    class Linear(torch.nn.Module):
+        def forward(self, x, a):
+            return a @ torch.tensor([1.0, -2.0, 0.5, 0.0])
+    class Shifted(torch.nn.Module):
+        def forward(self, x):
+            return torch.full((len(x), 4), 0.1)
+    class Demos:
+        E, T = 3, 5
+        o, g = np.zeros((E, T + 1, 2), np.float32), np.zeros((E, T, 1), np.float32)
+        u = np.zeros((E, T, 4), np.float32)
+    class Agent:
+        critic, actor = Linear(), Shifted()
+        def inputs(self, o, g):
+            return torch.zeros(len(o), 3)
+    class Run:
+        demos, agent = Demos(), Agent()
+    bins = diagnose.qfilter_along_demos(Run(), 1)
+    slope, step = np.array([1.0, -2.0, 0.5, 0.0]), np.full(4, 0.1)
+    assert bins[0]["by_slope"] == 1.0
+    assert bins[0]["margin"] == pytest.approx(-slope @ step)
+    assert bins[0]["cosine"] == pytest.approx(slope @ step / np.linalg.norm(slope) / np.linalg.norm(step), rel=1e-5)
 
 
 def test_her_alone_gets_the_bellman_and_ranking_tables_only_and_bc_alone_is_refused(runs, capsys):
