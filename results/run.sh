@@ -21,19 +21,21 @@ cmd="$launch oe.py $* --seed $seed --no-progress"
 start=$(date -u +%FT%TZ); t0=$(date +%s)
 # a resume runs to the --epochs the command asks for (so a finished run can be extended)
 epochs=$(printf '%s\n' "$@" | grep -A1 -x -- --epochs | tail -n +2 | head -1)
+cpuinfo() { sed -n "s/^$1[[:space:]]*: //p" /proc/cpuinfo | head -1; }
+machine="$(uname -n), $(nproc) cores, $(cpuinfo 'model name') (cpu family $(cpuinfo 'cpu family'), model $(cpuinfo model)), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')"
 seed_file() {  # the curve so far and how it was made; $1: the wall line
   [ -f "$dir/progress.csv" ] || return 0
   cp "$dir/progress.csv" "$out/seed$seed.csv.tmp" && mv "$out/seed$seed.csv.tmp" "$out/seed$seed.csv"
   cat > "$out/seed$seed.txt" <<INFO
 command: $cmd
 commit:  $commit
-machine: $(uname -n), $(nproc) cores, $(sed -n 's/^model name[[:space:]]*: //p' /proc/cpuinfo | head -1) (cpu family $(sed -n 's/^cpu family[[:space:]]*: //p' /proc/cpuinfo | head -1), model $(sed -n 's/^model[[:space:]]*: //p' /proc/cpuinfo | head -1)), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')
+machine: $machine
 started: $start
 wall:    $1
 INFO
 }
-# while it trains, the curve is copied after every epoch, so that a session that ends mid-run
-# still leaves the curve so far in results/ (marked IN FLIGHT) to commit
+# while it trains, the curve is copied every minute ($OE_COPY_EVERY seconds), so that a session that
+# ends mid-run still leaves the curve so far in results/ (marked IN FLIGHT) to commit
 ( while sleep "${OE_COPY_EVERY:-60}"; do
     seed_file "IN FLIGHT since $start, $(( $(date +%s) - t0 )) s so far; resume with the same command"
   done ) &
