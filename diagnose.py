@@ -99,12 +99,12 @@ def qfilter_along_demos(run: oe.Run, n_bins: int) -> list[dict]:
     with torch.no_grad():
         pi = agent.actor(x)
         q_pi, q_demo, a = agent.critic(x, pi), q_demo.detach(), a.detach()
-        first_order = -(slope * (pi - a)).sum(-1)          # Q(s, a_D) - Q(s, pi) to first order in pi - a_D
-        cosine = torch.nn.functional.cosine_similarity(slope, pi - a, dim=-1)
+        margin = q_demo - q_pi
+        first_order = -(slope * (pi - a)).sum(-1)          # the margin to first order in pi - a_D
+        by_slope = (first_order.sign() == margin.sign()).numpy().reshape(E, T)
+        cosine = torch.nn.functional.cosine_similarity(slope, pi - a, dim=-1).numpy().reshape(E, T)
     keep = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(E, T)
-    margin = (q_demo - q_pi).numpy().reshape(E, T)
-    by_slope = (np.sign(first_order.numpy()) == np.sign(margin.ravel())).reshape(E, T)
-    cosine = cosine.numpy().reshape(E, T)
+    margin = margin.numpy().reshape(E, T)
     bc_err = (pi - a).square().sum(-1).numpy().reshape(E, T)
     edges = np.linspace(0, T, n_bins + 1).round().astype(int)
     return [{"steps": (int(lo), int(hi) - 1), "kept": keep[:, lo:hi].mean(), "margin": margin[:, lo:hi].mean(),
