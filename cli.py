@@ -189,17 +189,14 @@ def play(path: str, given: dict, target_policy: bool = False) -> dict:
 
 def load_agent(run: Run, ckpt: dict, path: str, target_policy: bool = False):
     """The checkpoint's networks and normalisers into run.agent, or one line saying why they do not fit.
-    target_policy: each trained network then takes its target's weights, so that the Polyak average
-    theta' acts (it trails theta by about 1 / (1 - polyak) cycles, smoothing the last updates' swings)."""
+    target_policy: run.agent becomes its target policy (Agent.target_policy: the Polyak average theta' acts)."""
     try:
         run.agent.load_state_dict(ckpt["agent"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
         raise UsageError(f"checkpoint {path}: its agent does not fit the networks of its config "
                          f"({type(e).__name__}: {e})".splitlines()[0]) from None
     if target_policy:
-        for name in run.agent.NETWORKS[:len(run.agent.NETWORKS) // 2]:
-            getattr(run.agent, name).load_state_dict(getattr(run.agent, name + "_targ").state_dict())
-        run.agent.refresh_acting_weights()
+        run.agent = run.agent.target_policy()
 
 
 def play_video(path: str, given: dict, video_path: str, episodes: int, target_policy: bool = False) -> list:

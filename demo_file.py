@@ -22,6 +22,9 @@ Minari datasets (Farama's offline-data format; `--demos minari:NAME` reads the l
 the episodes' Dict observations, actions and rewards as Minari stores them, the simulator states and
 is_success as per-step infos (T+1 rows, the first from the reset), and this file's meta as the
 dataset's `oe_demo_meta` entry. `minari` is imported only where a dataset is read or written.
+
+Last, the simulator states themselves: reading one from an env (get_sim_state, what a demonstrator
+records) and putting an env back in one (set_sim_state, what a reset to a demo state does).
 """
 from __future__ import annotations
 
@@ -462,3 +465,27 @@ def read_minari(dataset_id: str, episodes: int | None = None) -> dict:
 
 def cache_path(gid: str, episodes: int) -> str:
     return os.path.join(CACHE_DIR, f"{gid}-{episodes}-seed{DEMO_SEED}.npz")
+
+
+# == The simulator states a demonstration records, and a reset to one (oe.reset_to_demo_state, IV-D) ==
+
+def get_sim_state(env: "gymnasium.Env") -> dict:
+    """The simulator state a demonstration records at every step: joints and mocap pose."""
+    d = env.unwrapped.data
+    return {k: getattr(d, k).copy() for k in STATE_KEYS}
+
+
+def sim_state_shapes(env: "gymnasium.Env") -> dict | None:
+    """The shape of each part of get_sim_state's state in this env (None for an env without a simulator)."""
+    return {k: v.shape for k, v in get_sim_state(env).items()} if hasattr(env.unwrapped, "data") else None
+
+
+def set_sim_state(env: "gymnasium.Env", state: dict, goal: np.ndarray) -> dict:
+    """Put the simulator in `state` with `goal` as the goal, and return the observation there."""
+    import mujoco
+    u = env.unwrapped
+    for k in STATE_KEYS:
+        getattr(u.data, k)[:] = state[k]
+    u.goal = np.array(goal, dtype=np.float64)
+    mujoco.mj_forward(u.model, u.data)
+    return u._get_obs()

@@ -49,6 +49,7 @@ import torch
 import torch.nn as nn
 
 import demo_file
+from demo_file import get_sim_state, set_sim_state, sim_state_shapes  # noqa: F401  (the simulator states of IV-D)
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 from hardware import native_bf16_matmuls
 from runlog import (  # noqa: F401  (the run's files and errors; cli.py, demos.py and the tests use them as oe.*)
@@ -77,6 +78,7 @@ class Config:
     num_envs: int = F(2, "episodes per cycle, envs stepped in lockstep (HER: rollout batch 2)")
     optim_steps: int = F(40, "optimisation steps per cycle (HER: 40)")
     test_episodes: int = F(10, "deterministic test episodes per evaluation (HER: 10)")
+    test_target_policy: bool = F(False, "beyond the paper: test the target (Polyak-averaged) actor too, same initial states")
     # DDPG
     hidden: int = F(256, "units per hidden layer (HER: 256)")
     layers: int = F(3, "hidden layers of actor and critic (HER: 3)")
@@ -482,14 +484,24 @@ class Agent:
         self.g_norm = Normalizer(dims["g"], cfg.norm_eps, cfg.norm_clip, self.device)
 
     def refresh_acting_weights(self):
-        """The actor's (W^T, b) per layer in numpy, for Agent.act. On the CPU they are views sharing the
-        parameters' memory (the optimiser and load_state_dict update in place, so they are always
-        current); on another device, a copy, refreshed after every optimisation phase."""
-        self._acting_layers = [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy())
-                               for m in self.acting_net() if isinstance(m, nn.Linear)]
+        """(W^T, b) per layer in numpy of the acting network and of its target, for Agent.act. On the CPU
+        they are views sharing the parameters' memory (the optimiser, the Polyak step and load_state_dict
+        update in place, so they are always current); on another device, copies, refreshed after every
+        optimisation phase."""
+        self._acting_layers, self._target_acting_layers = (
+            [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy()) for m in net if isinstance(m, nn.Linear)]
+            for net in (self.acting_net(), self.acting_net(target=True)))
 
-    def acting_net(self) -> nn.Sequential:
-        return self.actor.net
+    def acting_net(self, target: bool = False) -> nn.Sequential:
+        return (self.actor_targ if target else self.actor).net
+
+    def target_policy(self) -> "Agent":
+        """This agent acting with its target network theta', the Polyak average the critic's targets use
+        (beyond the paper: --test-target-policy, --play --target-policy). It trails theta by about
+        1 / (1 - polyak) cycles, smoothing the last updates' swings. A shallow copy: it only acts."""
+        policy = copy.copy(self)
+        policy._acting_layers = self._target_acting_layers
+        return policy
 
     def autocast(self):
         """The optimisation step's precision: bf16 autocast of the hidden layers' matmuls, or nothing."""
@@ -636,8 +648,8 @@ class DQNAgent(Agent):
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
 
-    def acting_net(self) -> nn.Sequential:
-        return self.q
+    def acting_net(self, target: bool = False) -> nn.Sequential:
+        return self.q_targ if target else self.q
 
     def act(self, o: np.ndarray, g: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
         """argmax_a Q(s, g, a) per env, stored as the action's index; exploring, with probability
@@ -669,28 +681,6 @@ def make_agent(cfg: Config, dims: dict, r_min: float) -> Agent:
 
 
 # == 9. Rollouts, resets to demonstration states (Section IV-D), evaluation ========================
-
-def get_sim_state(env: gym.Env) -> dict:
-    """The simulator state a demonstration records at every step: joints and mocap pose."""
-    d = env.unwrapped.data
-    return {k: getattr(d, k).copy() for k in demo_file.STATE_KEYS}
-
-
-def sim_state_shapes(env: gym.Env) -> dict | None:
-    """The shape of each part of get_sim_state's state in this env (None for an env without a simulator)."""
-    return {k: v.shape for k, v in get_sim_state(env).items()} if hasattr(env.unwrapped, "data") else None
-
-
-def set_sim_state(env: gym.Env, state: dict, goal: np.ndarray) -> dict:
-    """Put the simulator in `state` with `goal` as the goal, and return the observation there."""
-    import mujoco
-    u = env.unwrapped
-    for k in demo_file.STATE_KEYS:
-        getattr(u.data, k)[:] = state[k]
-    u.goal = np.array(goal, dtype=np.float64)
-    mujoco.mj_forward(u.model, u.data)
-    return u._get_obs()
-
 
 def reset_to_demo_state(env: gym.Env, demos, rng: np.random.Generator) -> dict:
     """Section IV-D: sample a demonstration D = (s_0, a_0, ..., s_T), a state s_i of it, restart the
@@ -756,9 +746,14 @@ class Run:
         self.rng = np.random.default_rng(cfg.seed + RANK_SEED_STRIDE * self.rank)
         self.envs = [make_env(cfg) for _ in range(cfg.num_envs)]
         self.eval_envs = [make_env(cfg) for _ in range(cfg.num_envs)]
+        # the target policy's test envs are seeded like eval_envs, so that both policies meet the same
+        # initial states, and have envs of their own, so that training and the actor's test are untouched
+        self.target_test_envs = [make_env(cfg) for _ in range(cfg.num_envs if cfg.test_target_policy else 0)]
         first_env_seed = cfg.seed * ENV_SEEDS_PER_RUN + self.rank * 2 * cfg.num_envs
         for i, env in enumerate(self.envs + self.eval_envs):
             env.reset(seed=first_env_seed + i)      # seeds each env's own generator once
+        for i, env in enumerate(self.target_test_envs):
+            env.reset(seed=first_env_seed + cfg.num_envs + i)
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
         self.agent = make_agent(cfg, self.dims, min_reward(self.envs[0]))
@@ -779,8 +774,11 @@ class Run:
         for _ in _progress(range(self.cfg.cycles), f"epoch {self.epoch + 1}/{self.cfg.epochs}", self.cfg.progress):
             episodes.append(self.train_cycle(stats))
         test_success = evaluate(self.eval_envs, self.agent, self.dims, self.cfg.test_episodes, self.rng)
+        target_success = evaluate(self.target_test_envs, self.agent.target_policy(), self.dims,
+                                  self.cfg.test_episodes, self.rng) if self.target_test_envs else float("nan")
         self.epoch += 1
-        return epoch_row(self, stats, episodes, test_success, time.time() - t0, self.env_steps - steps0)
+        return epoch_row(self, stats, episodes, (test_success, target_success), time.time() - t0,
+                         self.env_steps - steps0)
 
     def train_cycle(self, stats: list) -> dict:
         """One cycle of HER's loop: an episode per env (some from demo states), stored and seen by the
@@ -793,6 +791,7 @@ class Run:
             for _ in range(cfg.optim_steps):
                 stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
                 self.optim_steps += 1
+            self.agent.update_targets()     # a Polyak average of the actor, as DDPG keeps: its target policy
             self.agent.refresh_acting_weights()
             return ep_stats
         self.buffer.store(ep)

@@ -31,7 +31,7 @@ def one_line(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
-LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "train_success", "critic_loss", "actor_loss",
+LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "test_success_target", "train_success", "critic_loss", "actor_loss",
               "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo", "demo_reset_frac", "wall_s",
               "env_steps_per_s")
 TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
@@ -62,12 +62,14 @@ def _progress(it, desc: str, enabled: bool):
     return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
 
 
-def epoch_row(run, stats: list, episodes: list, test_success: float, seconds: float, new_steps: int) -> dict:
-    """The epoch's row of progress.csv, appended to run.history: counters, test and train success, the
-    mean of every figure the updates reported (run.logged names them; the others are NaN), timing."""
+def epoch_row(run, stats: list, episodes: list, test_success: tuple, seconds: float, new_steps: int) -> dict:
+    """The epoch's row of progress.csv, appended to run.history: counters, test success (of the actor and
+    of the target policy, NaN unless tested) and train success, the mean of every figure the updates
+    reported (run.logged names them; the others are NaN), timing."""
     success = np.concatenate([e["success"] for e in episodes]).astype(np.float64)
     row = {"epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
-           "test_success": test_success, "train_success": float(np.mean(success)),
+           "test_success": test_success[0], "test_success_target": test_success[1],
+           "train_success": float(np.mean(success)),
            "demo_reset_frac": float(np.mean(np.concatenate([e["from_demo"] for e in episodes])))}
     run.logged = [key for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS if key in stats[0]]
     for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
@@ -82,7 +84,7 @@ def run_state(run, gather) -> dict:
     """A run's checkpoint: the shared state once, and every worker's own (its replay buffer and random
     generators, gathered to rank 0 by `gather`), so that a resume is exact for any worker count."""
     own = {"buffer": run.buffer.state_dict(), "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-           "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in run.envs + run.eval_envs]}
+           "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in run.envs + run.eval_envs + run.target_test_envs]}
     return {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg), "env_id": run.env_id, "dims": run.dims,
             "epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
             "history": run.history, "agent": run.agent.state_dict(), "workers": gather(own)}
@@ -104,7 +106,7 @@ def load_run_state(run, d: dict):
     run.buffer.load_state_dict(own["buffer"])
     run.rng.bit_generator.state = own["rng"]
     torch.set_rng_state(own["torch_rng"])
-    for env, state in zip(run.envs + run.eval_envs, own["env_rngs"]):
+    for env, state in zip(run.envs + run.eval_envs + run.target_test_envs, own["env_rngs"]):
         env.unwrapped.np_random.bit_generator.state = state
 
 
@@ -221,6 +223,8 @@ DIMS_KEYS = ("o", "g", "u", "T")
 def epoch_summary(row: dict) -> str:
     parts = [f"epoch {row['epoch']:3d}", f"steps {row['env_steps']:8d}", f"test {row['test_success']:.3f}",
              f"train {row['train_success']:.3f}"]
+    if not math.isnan(row["test_success_target"]):
+        parts.insert(3, f"target {row['test_success_target']:.3f}")
     for key, label, fmt in (("critic_loss", "Lq", ".4f"), ("q_pi", "Q", ".3f"), ("bc_loss", "Lbc", ".4f"),
                             ("qfilter_accept", "qfilter", ".2f")):
         if not math.isnan(row[key]):
@@ -231,8 +235,9 @@ def epoch_summary(row: dict) -> str:
 
 
 def write_logs(run):
-    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps),
-    each written atomically (write_atomically): a failure stops the run in one line naming the file."""
+    """progress.csv (every logged figure, one row per epoch) and success.png (test success vs env steps, the
+    target policy's too where it is tested), each written atomically (write_atomically): a failure stops
+    the run in one line naming the file."""
     d, epoch = run.cfg.run_dir, run.epoch
 
     def csv_rows(tmp):
@@ -241,9 +246,14 @@ def write_logs(run):
             w.writeheader()
             w.writerows(run.history)
     write_atomically(os.path.join(d, "progress.csv"), csv_rows, "log", epoch)
-    curve = {k: np.array([row[k] for row in run.history]) for k in ("env_steps", "test_success")}
+    curves = {run.cfg.method_name(): "test_success"}
+    if run.cfg.test_target_policy:
+        curves[run.cfg.method_name() + ", target policy"] = "test_success_target"
+    steps = np.array([row["env_steps"] for row in run.history])
+    variants = {name: {run.cfg.seed: {"env_steps": steps, "test_success": np.array([row[k] for row in run.history])}}
+                for name, k in curves.items()}
     write_atomically(os.path.join(d, "success.png"), lambda tmp: plot_results.plot(
-        {run.cfg.method_name(): {run.cfg.seed: curve}}, tmp, f"{run.cfg.env} seed {run.cfg.seed}"), "plot", epoch)
+        variants, tmp, f"{run.cfg.env} seed {run.cfg.seed}"), "plot", epoch)
 
 
 def start_run_dir(run):

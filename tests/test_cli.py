@@ -86,22 +86,64 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
 
 
 @pytest.mark.parametrize("agent", ["ddpg", "dqn"])
-def test_play_with_target_policy_tests_the_target_networks_weights(tmp_path, agent):
+def test_play_with_target_policy_acts_with_the_target_networks_weights(tmp_path, agent):
     d = tmp_path / "run"
     flags = TINY if agent == "ddpg" else [f for f in TINY if f != "--no-discrete-bitflip"]
     cli.main(flags + ["--epochs", "1", "--run-dir", str(d)])
     ckpt = oe.load_checkpoint(str(d))
     cfg = oe.Config(**{**ckpt["config"], "demos": "none"})
     trained, target = ("actor", "actor_targ") if agent == "ddpg" else ("q", "q_targ")
+    assert not all(torch.equal(v, ckpt["agent"][target][k]) for k, v in ckpt["agent"][trained].items())
+    o, g = np.random.default_rng(0).standard_normal((2, 8, 4)).astype(np.float32)    # 8 states of 4 bits
     for target_policy, source in ((False, trained), (True, target)):
-        run = oe.Run(cfg)
+        run, reference = oe.Run(cfg), oe.Run(cfg)
         cli.load_agent(run, ckpt, str(d), target_policy)
-        acting = dict(getattr(run.agent, trained).state_dict())
-        assert all(torch.equal(acting[k], ckpt["agent"][source][k]) for k in acting), (target_policy, source)
-    assert not all(torch.equal(ckpt["agent"][trained][k], ckpt["agent"][target][k]) for k in acting)
+        reference.agent.load_state_dict({**ckpt["agent"], trained: ckpt["agent"][source]})
+        assert np.array_equal(run.agent.act(o, g, False, None), reference.agent.act(o, g, False, None)), source
     r = run_cli("--play", str(d), "--target-policy")
     assert r.returncode == 0 and r.stdout.startswith("test success"), r.stderr
     assert "its target policy" in r.stderr
+
+
+def test_testing_the_target_policy_leaves_training_and_the_actors_test_as_they_were(tmp_path):
+    cli.main(TINY + ["--epochs", "3", "--run-dir", str(tmp_path / "actor")])
+    cli.main(TINY + ["--epochs", "3", "--run-dir", str(tmp_path / "both"), "--test-target-policy"])
+    actor, both = rows(tmp_path / "actor"), rows(tmp_path / "both")
+    assert all(r.pop("test_success_target") == "nan" for r in actor)
+    assert all(0.0 <= float(r.pop("test_success_target")) <= 1.0 for r in both)
+    assert actor == both
+    assert_same_networks(tmp_path / "actor", tmp_path / "both")
+
+
+def test_the_target_policy_is_tested_from_the_same_initial_states_as_the_actor():
+    run = oe.Run(oe.Config(env="FetchPush", demos="none", test_target_policy=True))
+    for _ in range(2):
+        for actor_env, target_env in zip(run.eval_envs, run.target_test_envs):
+            a, b = actor_env.reset()[0], target_env.reset()[0]
+            assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_a_resumed_run_that_tests_the_target_policy_is_exact(tmp_path):
+    flags = TINY + ["--test-target-policy"]
+    cli.main(flags + ["--epochs", "4", "--run-dir", str(tmp_path / "whole")])
+    cli.main(flags + ["--epochs", "2", "--run-dir", str(tmp_path / "split")])
+    cli.main(["--resume", str(tmp_path / "split"), "--epochs", "4"])
+    assert rows(tmp_path / "whole") == rows(tmp_path / "split")
+
+
+def test_bc_alone_keeps_a_polyak_average_of_its_actor_for_its_target_policy(tmp_path):
+    import demos
+    demo_file, d = str(tmp_path / "pick.npz"), tmp_path / "bc"
+    demos.save(demo_file, *demos.record("FetchPickAndPlace-v4", 3, seed=1))
+    args = ["--env", "FetchPickAndPlace", "--bc-only", "--demos", demo_file, "--n-demos", "3", "--cycles", "2",
+            "--optim-steps", "2", "--demo-rows", "8", "--hidden", "16", "--layers", "1", "--test-episodes", "2",
+            "--polyak", "0.5", "--no-progress", "--test-target-policy"]
+    cli.main(args + ["--epochs", "1", "--run-dir", str(d)])
+    ckpt = oe.load_checkpoint(str(d))
+    initial = oe.Run(oe.Config(**ckpt["config"])).agent.actor_targ.state_dict()
+    for k, v in ckpt["agent"]["actor_targ"].items():     # moved from its initial weights, trailing the actor
+        assert not torch.equal(v, initial[k]) and not torch.equal(v, ckpt["agent"]["actor"][k]), k
+    assert 0.0 <= float(rows(d)[0]["test_success_target"]) <= 1.0
 
 
 def test_when_no_episode_succeeds_the_median_steps_to_success_is_none_not_nan():
