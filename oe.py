@@ -615,9 +615,10 @@ class Agent:
         return {"actor_loss": loss.item(), "bc_loss": l_bc.item() / len(a)}
 
     @torch.no_grad()
-    def update_targets(self):
-        """theta' <- polyak * theta' + (1 - polyak) * theta, once per cycle (HER code)."""
-        for name in self.NETWORKS[:len(self.NETWORKS) // 2]:
+    def update_targets(self, trained: tuple = ()):
+        """theta' <- polyak * theta' + (1 - polyak) * theta, once per cycle (HER code), for the networks
+        named in `trained` (default: every one that has a target)."""
+        for name in trained or self.NETWORKS[:len(self.NETWORKS) // 2]:
             net, targ = getattr(self, name), getattr(self, name + "_targ")
             for p, p_targ in zip(net.parameters(), targ.parameters()):
                 p_targ.mul_(self.cfg.polyak).add_(p, alpha=1.0 - self.cfg.polyak)
@@ -791,7 +792,7 @@ class Run:
             for _ in range(cfg.optim_steps):
                 stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
                 self.optim_steps += 1
-            self.agent.update_targets()     # a Polyak average of the actor, as DDPG keeps: its target policy
+            self.agent.update_targets(("actor",))     # a Polyak average of the actor, as DDPG keeps: its target policy
             self.agent.refresh_acting_weights()
             return ep_stats
         self.buffer.store(ep)

@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Stage 2 of the FetchStack campaign (issue 25): the candidate configuration and its references, 3 (or 2)
+# seeds each to 1M env steps, at the settings of results/stack_search (FetchStack2, sparse reward, 100
+# scripted demos, 50 test episodes per epoch, 10k env steps per epoch) in fp32 (the default precision, and
+# what a CPU without native bf16 runs), every run with --test-target-policy: the target (Polyak-averaged)
+# actor is tested after every epoch as well, on the same initial states (column test_success_target); the
+# flag leaves training and the actor's own curve as they are without it (tests/test_cli.py).
+# Usage: results/stack2_confirm/run.sh VARIANT EPOCHS SEED... [-- the variant's oe.py flags]
+set -eu
+variant=$1 epochs=$2; shift 2
+seeds=()
+while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
+[ $# -gt 0 ] && shift
+for seed in "${seeds[@]}"; do
+  results/run.sh stack2_confirm "$variant" "$seed" --env FetchStack2 --epochs "$epochs" --cycles 50 \
+    --test-episodes 50 --precision fp32 --test-target-policy "$@"
+done

@@ -1,0 +1,73 @@
+"""Stage 2's table (README.md here, between the stack2-confirm markers): per variant and seed, the
+5-evaluation mean of test success at 300k, 500k and 1M env steps, of the actor (the paper's and
+baselines' evaluation) and of the target policy (the Polyak-averaged actor, --test-target-policy;
+'-' where a run did not test it), then per variant the median over seeds at 1M (or the furthest
+mark every seed has reached).  python results/stack2_confirm/table.py [--write]"""
+import csv
+import os
+import statistics
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
+    "margin1-lra3e-4": "--qfilter-margin 1 --lr-actor 3e-4",
+    "no-qfilter-lra3e-4": "--no-qfilter --lr-actor 3e-4",
+    "bc-only-lra3e-4": "--bc-only --lr-actor 3e-4",
+    "oe": "(the paper's form: defaults)",
+}
+WINDOW, MARKS = 5, (300_000, 500_000, 1_000_000)
+
+
+def window_mean(rows, column: str, steps: int) -> float | None:
+    """Mean of `column` over the WINDOW evaluations ending at `steps`; None if the run is not there yet
+    or did not log the column."""
+    if int(rows[-1]["env_steps"]) < steps:
+        return None
+    upto = [r[column] for r in rows if int(r["env_steps"]) <= steps][-WINDOW:]
+    if any(v in ("", "nan", None) for v in upto):
+        return None
+    return sum(float(v) for v in upto) / WINDOW
+
+
+def shown(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def table() -> str:
+    lines = ["| variant | flags | seed | actor: 5-eval mean at 300k / 500k / 1M | target policy: at 300k / 500k / 1M "
+             "| env steps so far |", "|---|---|---:|---:|---:|---:|"]
+    medians = []
+    for variant, flags in VARIANTS.items():
+        folder = os.path.join(HERE, variant)
+        if not os.path.isdir(folder):
+            continue                                    # queued, not yet run
+        runs = {}
+        for name in sorted(f for f in os.listdir(folder) if f.endswith(".csv")):
+            with open(os.path.join(folder, name)) as f:
+                runs[name[4:-4]] = list(csv.DictReader(f))
+        for seed, rows in runs.items():
+            actor = " / ".join(shown(window_mean(rows, "test_success", m)) for m in MARKS)
+            target = " / ".join(shown(window_mean(rows, "test_success_target", m)) if "test_success_target" in rows[0]
+                                else "-" for m in MARKS)
+            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {target} | {int(rows[-1]['env_steps']):,} |")
+        reached = [m for m in MARKS if all(int(r[-1]["env_steps"]) >= m for r in runs.values())]
+        if reached:
+            m = reached[-1]
+            for column, who in (("test_success", "actor"), ("test_success_target", "target policy")):
+                values = [window_mean(r, column, m) for r in runs.values()]
+                values = [v for v in values if v is not None]
+                if values:
+                    medians.append(f"- `{variant}`, {who}: median over {len(values)} seed(s) at {m // 1000}k: "
+                                   f"{statistics.median(values):.2f} ({', '.join(f'{v:.2f}' for v in values)})")
+    return "\n".join(lines + [""] + medians)
+
+
+if __name__ == "__main__":
+    text = table()
+    if "--write" in sys.argv:
+        path = os.path.join(HERE, "README.md")
+        readme = open(path).read()
+        head, rest = readme.split("<!-- stack2-confirm -->\n")
+        readme = head + "<!-- stack2-confirm -->\n" + text + "\n" + rest[rest.index("<!-- /stack2-confirm -->"):]
+        open(path, "w").write(readme)
+    print(text)
