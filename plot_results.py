@@ -5,6 +5,8 @@
     python plot_results.py results/pick_and_place --speedup oe her    # steps to 0.5 and 0.9, ratio
     python plot_results.py results/scale --also results/pick_and_place/oe   # beside another folder's runs
 
+    python plot_results.py results/stack2_confirm --target 0.8 --target-policy   # the target policies' curves too
+
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
 <folder>/summary.md (per variant and seed: env steps and wall time until the mean of 5 consecutive
@@ -27,9 +29,26 @@ ORDER = ("oe", "her", "no-bc", "no-qfilter", "no-resets", "bc-only")
 
 
 def read(path: str) -> dict:
+    """A curve's env steps, test success and wall time; and the target policy's test success where the
+    run tested it in every epoch (oe.py --test-target-policy)."""
     with open(path) as f:
         rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", "test_success", "wall_s")}
+    run = {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", "test_success", "wall_s")}
+    if rows and all(r.get("test_success_target") not in (None, "", "nan") for r in rows):
+        run["test_success_target"] = np.array([float(r["test_success_target"]) for r in rows])
+    return run
+
+
+def with_target_policies(variants: dict) -> dict:
+    """Beside each variant, 'VARIANT, target policy': the target policy's curves of its seeds that have one."""
+    out = {}
+    for name, runs in variants.items():
+        out[name] = runs
+        tested = {seed: {**r, "test_success": r["test_success_target"]} for seed, r in runs.items()
+                  if "test_success_target" in r}
+        if tested:
+            out[f"{name}, target policy"] = tested
+    return out
 
 
 def time_to_target(run: dict, target: float = TARGET) -> tuple[float, float, float] | None:
@@ -172,6 +191,8 @@ def main(argv=None) -> int:
                    "column and the dotted line (default %(default)s)")
     p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="also the difference of final success A - B "
                    "with its bootstrap interval over seeds")
+    p.add_argument("--target-policy", action="store_true", help="also each variant's target-policy curves "
+                   "(its seeds run with oe.py --test-target-policy), as variants of their own")
     p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
                    help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
     args = p.parse_args(argv)
@@ -200,6 +221,8 @@ def main(argv=None) -> int:
     if not variants:
         print(f"error: no <variant>/seed<k>.csv files under {args.folder}", file=sys.stderr)
         return 2
+    if args.target_policy:
+        variants = with_target_policies(variants)
     if args.speedup:
         missing = [v for v in args.speedup if v not in variants]
         if missing:

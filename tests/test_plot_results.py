@@ -84,3 +84,19 @@ def test_the_difference_of_two_variants_has_an_interval_above_zero_only_when_one
     same = plot_results.bootstrap_ci([[0.5, 0.6, 0.4], [0.55, 0.45, 0.5]], reps=2000)
     assert same[1] < 0 < same[2]
     assert plot_results.iqm([0, 1, 1, 1, 1, 1, 1, 10]) == 1.0      # the outer quarters are trimmed
+
+
+def test_target_policy_curves_are_drawn_and_tabled_as_variants_of_their_own(tmp_path):
+    v = tmp_path / "g" / "method"
+    v.mkdir(parents=True)
+    with open(v / "seed0.csv", "w") as f:       # run with --test-target-policy: both curves
+        f.write("env_steps,test_success,test_success_target,wall_s\n" +
+                "".join(f"{1000 * i},{i / 20},{i / 10},{i}\n" for i in range(1, 11)))
+    with open(v / "seed1.csv", "w") as f:       # run without it: an empty target column
+        f.write("env_steps,test_success,test_success_target,wall_s\n" +
+                "".join(f"{1000 * i},{i / 20},,{i}\n" for i in range(1, 11)))
+    assert plot_results.main([str(tmp_path / "g"), "--target-policy", "--target", "0.5"]) == 0
+    table = (tmp_path / "g" / "summary.md").read_text()
+    assert "| method | 0 | not reached |" in table and "| method | 1 | not reached |" in table
+    assert "| method, target policy | 0 | 7,000 |" in table          # seed 1 has no target-policy curve:
+    assert "| method, target policy | 1 | 0.80 [0.80, 0.80] |" in table    # one seed in the interval table
