@@ -1,5 +1,6 @@
 """Stage 2's table (README.md here, between the stack2-confirm markers): per variant and seed, the
-5-evaluation mean of test success at 300k, 500k and 1M env steps, of the actor (the paper's and
+5-evaluation mean of test success at 300k, 500k and 1M env steps and the best 5-evaluation mean of the
+run (with where it ends), of the actor (the paper's and
 baselines' evaluation) and of the target policy (the Polyak-averaged actor, --test-target-policy;
 '-' where a run did not test it), then per variant the median over seeds at 1M (or the furthest
 mark every seed has reached).  python results/stack2_confirm/table.py [--write]"""
@@ -23,7 +24,7 @@ def window_mean(rows, column: str, steps: int) -> float | None:
     or did not log the column."""
     if int(rows[-1]["env_steps"]) < steps:
         return None
-    upto = [r[column] for r in rows if int(r["env_steps"]) <= steps][-WINDOW:]
+    upto = [r.get(column) for r in rows if int(r["env_steps"]) <= steps][-WINDOW:]
     if any(v in ("", "nan", None) for v in upto):
         return None
     return sum(float(v) for v in upto) / WINDOW
@@ -33,9 +34,20 @@ def shown(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
 
 
+def best_window(rows, column: str) -> str:
+    """The highest WINDOW-evaluation mean of `column` over the run and the env steps where it ends."""
+    if any(r.get(column) in ("", "nan", None) for r in rows) or len(rows) < WINDOW:
+        return "-"
+    s = [float(r[column]) for r in rows]
+    means = [sum(s[i - WINDOW:i]) / WINDOW for i in range(WINDOW, len(s) + 1)]
+    i = max(range(len(means)), key=means.__getitem__)
+    return f"{means[i]:.2f} ({int(rows[i + WINDOW - 1]['env_steps']) // 1000}k)"
+
+
 def table() -> str:
-    lines = ["| variant | flags | seed | actor: 5-eval mean at 300k / 500k / 1M | target policy: at 300k / 500k / 1M "
-             "| env steps so far |", "|---|---|---:|---:|---:|---:|"]
+    lines = ["| variant | flags | seed | actor: 5-eval mean at 300k / 500k / 1M | actor: best (where) "
+             "| target policy: at 300k / 500k / 1M | target policy: best (where) | env steps so far |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
     medians = []
     for variant, flags in VARIANTS.items():
         folder = os.path.join(HERE, variant)
@@ -47,9 +59,9 @@ def table() -> str:
                 runs[name[4:-4]] = list(csv.DictReader(f))
         for seed, rows in runs.items():
             actor = " / ".join(shown(window_mean(rows, "test_success", m)) for m in MARKS)
-            target = " / ".join(shown(window_mean(rows, "test_success_target", m)) if "test_success_target" in rows[0]
-                                else "-" for m in MARKS)
-            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {target} | {int(rows[-1]['env_steps']):,} |")
+            target = " / ".join(shown(window_mean(rows, "test_success_target", m)) for m in MARKS)
+            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {best_window(rows, 'test_success')} | {target} "
+                         f"| {best_window(rows, 'test_success_target')} | {int(rows[-1]['env_steps']):,} |")
         reached = [m for m in MARKS if all(int(r[-1]["env_steps"]) >= m for r in runs.values())]
         if reached:
             m = reached[-1]
