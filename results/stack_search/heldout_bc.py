@@ -1,0 +1,60 @@
+"""Does the actor overfit its 100 demonstrations? For each checkpoint, the mean squared action error
+||pi(s) - a_D||^2 (per step, summed over the 4 action dimensions) of the actor and of its target policy on
+the run's own demonstrations and on demonstrations it never saw (the same scripted demonstrator from
+other reset seeds), by thirds of the episode.
+    python results/stack_search/heldout_bc.py CKPT... [--heldout-seed 7777 --episodes 100]"""
+import argparse
+import dataclasses
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+import cli  # noqa: E402
+import demos  # noqa: E402
+import oe  # noqa: E402
+
+THIRDS = 3
+
+
+def action_errors(agent, d) -> np.ndarray:
+    """(T,): mean over episodes of ||pi(s_t) - a_t||^2 along the demonstrations d."""
+    E, T = d.u.shape[:2]
+    with torch.no_grad():
+        pi = agent.actor(agent.inputs(d.o[:, :T].reshape(E * T, -1), d.g.reshape(E * T, -1))).numpy()
+    return np.square(pi - d.u.reshape(E * T, -1)).sum(-1).reshape(E, T).mean(0)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("checkpoints", nargs="+")
+    p.add_argument("--heldout-seed", type=int, default=7777)
+    p.add_argument("--episodes", type=int, default=100)
+    args = p.parse_args(argv)
+    first = oe.load_checkpoint(args.checkpoints[0])
+    gid = first["env_id"]
+    heldout_path = f"demos/{gid}-{args.episodes}-seed{args.heldout_seed}-heldout.npz"
+    if not os.path.exists(heldout_path):
+        demos.save(heldout_path, *demos.record(gid, args.episodes, seed=args.heldout_seed))
+    print(f"| checkpoint | policy | own demos: thirds of the episode | held-out demos (seed {args.heldout_seed}) | held-out / own |")
+    print("|---|---|---:|---:|---:|")
+    for path in args.checkpoints:
+        ckpt = oe.load_checkpoint(path)
+        cfg = dataclasses.replace(oe.Config(**ckpt["config"]), demos="none")
+        own = oe.demos_for_run(dataclasses.replace(cfg, demos=ckpt["config"]["demos"]), ckpt["dims"])
+        heldout = demos.load(heldout_path, gid, ckpt["dims"])
+        for target in (False, True):
+            run = oe.Run(cfg)
+            cli.load_agent(run, ckpt, path)
+            if target:
+                run.agent.actor.load_state_dict(run.agent.actor_targ.state_dict())
+            e_own, e_held = action_errors(run.agent, own), action_errors(run.agent, heldout)
+            thirds = lambda e: " / ".join(f"{x.mean():.4f}" for x in np.array_split(e, THIRDS))  # noqa: E731
+            print(f"| {os.path.basename(path)} | {'target' if target else 'actor'} | {thirds(e_own)} | "
+                  f"{thirds(e_held)} | {e_held.mean() / e_own.mean():.1f} |")
+
+
+if __name__ == "__main__":
+    main()
