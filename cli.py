@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 # The range of every numeric Config field (a test keeps this complete); NaN and infinities are refused too.
 AT_LEAST_1 = ("n_bits", "epochs", "cycles", "num_envs", "optim_steps", "test_episodes", "hidden", "layers",
               "batch_size", "buffer_size", "her_k", "n_demos", "demo_rows", "torch_threads")
-AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_margin")
+AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_margin", "actor_weight_decay")
 ABOVE_0 = ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps")
 IN_0_1 = ("polyak", "random_eps", "reset_prob")          # probabilities and the averaging weight: [0, 1]
 IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are clipped to r_min / (1 - gamma)
@@ -118,6 +118,9 @@ def config_from_args(given: dict) -> Config:
         if clash:
             raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
                              f"cannot go with it")
+    if env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip and ("lr_actor" in given or "actor_weight_decay" in given):
+        raise UsageError(f"--{'lr-actor' if 'lr_actor' in given else 'actor-weight-decay'} sets DDPG's actor; "
+                         "BitFlip's discrete actions are learnt by DQN, which has none (add --no-discrete-bitflip)")
     if not cfg.run_dir:
         name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
         cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")

@@ -84,6 +84,7 @@ class Config:
     layers: int = F(3, "hidden layers of actor and critic (HER: 3)")
     lr_actor: float = F(1e-3, "Adam learning rate of the actor (HER: 1e-3)")
     lr_critic: float = F(1e-3, "Adam learning rate of the critic (HER: 1e-3)")
+    actor_weight_decay: float = F(0.0, "beyond the paper: the actor's decoupled weight decay (AdamW), against overfitting demos")
     gamma: float = F(0.98, "gamma, discount (HER: 0.98)")
     polyak: float = F(0.95, "tau: target <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
     batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with, the paper)")
@@ -471,7 +472,9 @@ class Agent:
         self.critic = Critic(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
         self.actor_targ, self.critic_targ = (copy.deepcopy(n).requires_grad_(False) for n in (self.actor, self.critic))
         # fused Adam: one kernel for all of a net's parameters instead of several ops per tensor
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr_actor, fused=True)
+        decay = {"weight_decay": cfg.actor_weight_decay} if cfg.actor_weight_decay else {}    # 0: the paper's Adam
+        self.actor_opt = (torch.optim.AdamW if decay else torch.optim.Adam)(
+            self.actor.parameters(), lr=cfg.lr_actor, fused=True, **decay)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
 

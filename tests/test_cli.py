@@ -227,6 +227,9 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--env", "FetchReach", "--bc-mean-kept"], ["--bc-mean-kept", "demonstrations"]),
     (["--demos", "/nonexistent.npz", "--epochs", "1"], ["no demo file"]),
     (["--target-policy", "--epochs", "1"], ["--target-policy", "--play"]),
+    (["--actor-weight-decay", "-0.1"], ["--actor-weight-decay", "at least 0"]),
+    (["--env", "BitFlip", "--actor-weight-decay", "0.1"], ["--actor-weight-decay", "DQN"]),
+    (["--env", "BitFlip", "--lr-actor", "1e-4"], ["--lr-actor", "DQN"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)

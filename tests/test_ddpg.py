@@ -100,3 +100,23 @@ def test_acting_computes_the_torch_actor_on_its_current_parameters():
     other = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
     other.load_state_dict(agent.state_dict())
     np.testing.assert_allclose(other.act(o, g, explore=False, rng=rng), torch_actor(), atol=1e-6)
+
+
+def test_actor_weight_decay_shrinks_only_the_actors_weights_and_zero_keeps_the_papers_adam():
+    """Beyond the paper (--actor-weight-decay wd, AdamW): each step scales the actor's parameters by
+    (1 - lr * wd) besides Adam's step. With lambda1 = 0 and no demo rows the actor's gradient is 0,
+    so the scaling is all that moves it."""
+    dims, rng = {"o": 10, "g": 3, "u": 4, "T": 5}, np.random.default_rng(0)
+    batch = {"o": rng.normal(size=(8, 10)).astype(np.float32), "g": rng.normal(size=(8, 3)).astype(np.float32),
+             "o2": rng.normal(size=(8, 10)).astype(np.float32), "u": rng.uniform(-1, 1, (8, 4)).astype(np.float32),
+             "r": -np.ones(8, np.float32), "is_demo": np.zeros(8, bool)}
+    for wd in (0.0, 0.5):
+        cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=1, batch_size=8, lambda1=0.0,
+                        actor_weight_decay=wd).resolved()
+        agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
+        assert type(agent.actor_opt) is (torch.optim.AdamW if wd else torch.optim.Adam)
+        assert type(agent.critic_opt) is torch.optim.Adam
+        before = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+        agent.update(batch)
+        for k, v in agent.actor.state_dict().items():
+            torch.testing.assert_close(v, before[k] * (1 - cfg.lr_actor * wd))
