@@ -118,9 +118,10 @@ def config_from_args(given: dict) -> Config:
         if clash:
             raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
                              f"cannot go with it")
-    if env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip and ("lr_actor" in given or "actor_weight_decay" in given):
-        raise UsageError(f"--{'lr-actor' if 'lr_actor' in given else 'actor-weight-decay'} sets DDPG's actor; "
-                         "BitFlip's discrete actions are learnt by DQN, which has none (add --no-discrete-bitflip)")
+    actor_flags = [n for n in ("lr_actor", "actor_weight_decay") if n in given]
+    if env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip and actor_flags:
+        raise UsageError(f"--{actor_flags[0].replace('_', '-')} sets DDPG's actor; BitFlip's discrete actions are "
+                         "learnt by DQN, which has none (add --no-discrete-bitflip)")
     if not cfg.run_dir:
         name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
         cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")

@@ -78,13 +78,13 @@ class Config:
     num_envs: int = F(2, "episodes per cycle, envs stepped in lockstep (HER: rollout batch 2)")
     optim_steps: int = F(40, "optimisation steps per cycle (HER: 40)")
     test_episodes: int = F(10, "deterministic test episodes per evaluation (HER: 10)")
-    test_target_policy: bool = F(False, "beyond the paper: test the target (Polyak-averaged) actor too, same initial states")
+    test_target_policy: bool = F(False, "beyond the paper: test the Polyak-averaged target actor too")
     # DDPG
     hidden: int = F(256, "units per hidden layer (HER: 256)")
     layers: int = F(3, "hidden layers of actor and critic (HER: 3)")
     lr_actor: float = F(1e-3, "Adam learning rate of the actor (HER: 1e-3)")
     lr_critic: float = F(1e-3, "Adam learning rate of the critic (HER: 1e-3)")
-    actor_weight_decay: float = F(0.0, "beyond the paper: the actor's decoupled weight decay (AdamW), against overfitting demos")
+    actor_weight_decay: float = F(0.0, "beyond the paper: the actor's AdamW weight decay (0: Adam)")
     gamma: float = F(0.98, "gamma, discount (HER: 0.98)")
     polyak: float = F(0.95, "tau: target <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
     batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with, the paper)")
@@ -492,8 +492,8 @@ class Agent:
         update in place, so they are always current); on another device, copies, refreshed after every
         optimisation phase."""
         self._acting_layers, self._target_acting_layers = (
-            [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy()) for m in net if isinstance(m, nn.Linear)]
-            for net in (self.acting_net(), self.acting_net(target=True)))
+            [(m.weight.detach().cpu().numpy().T, m.bias.detach().cpu().numpy())
+             for m in net if isinstance(m, nn.Linear)] for net in (self.acting_net(), self.acting_net(target=True)))
 
     def acting_net(self, target: bool = False) -> nn.Sequential:
         return (self.actor_targ if target else self.actor).net

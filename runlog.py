@@ -31,9 +31,9 @@ def one_line(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
-LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "test_success_target", "train_success", "critic_loss", "actor_loss",
-              "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo", "demo_reset_frac", "wall_s",
-              "env_steps_per_s")
+LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "test_success_target", "train_success",
+              "critic_loss", "actor_loss", "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo",
+              "demo_reset_frac", "wall_s", "env_steps_per_s")
 TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
 DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
 CHECKPOINT = "checkpoint.pt"
@@ -84,7 +84,8 @@ def run_state(run, gather) -> dict:
     """A run's checkpoint: the shared state once, and every worker's own (its replay buffer and random
     generators, gathered to rank 0 by `gather`), so that a resume is exact for any worker count."""
     own = {"buffer": run.buffer.state_dict(), "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-           "env_rngs": [e.unwrapped.np_random.bit_generator.state for e in run.envs + run.eval_envs + run.target_test_envs]}
+           "env_rngs": [e.unwrapped.np_random.bit_generator.state
+                        for e in run.envs + run.eval_envs + run.target_test_envs]}
     return {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg), "env_id": run.env_id, "dims": run.dims,
             "epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
             "history": run.history, "agent": run.agent.state_dict(), "workers": gather(own)}
