@@ -177,6 +177,15 @@ def speedup(variants: dict, fast: str, slow: str, targets=(0.5, 0.9)) -> str:
     return "\n".join(lines)
 
 
+def write_between_markers(path: str, marker: str, text: str):
+    """Replace what stands between `<!-- marker -->` and `<!-- /marker -->` in the file at path by text
+    (the tables that results scripts keep in their READMEs)."""
+    with open(path) as f:
+        head, rest = f.read().split(f"<!-- {marker} -->\n")
+    with open(path, "w") as f:
+        f.write(head + f"<!-- {marker} -->\n" + text + "\n" + rest[rest.index(f"<!-- /{marker} -->"):])
+
+
 def main(argv=None) -> int:
     import argparse
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])

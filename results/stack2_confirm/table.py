@@ -10,6 +10,8 @@ import statistics
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
+import plot_results  # noqa: E402  (the repository's results tables)
 VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "margin1-lra3e-4": "--qfilter-margin 1 --lr-actor 3e-4",
     "no-qfilter-lra3e-4": "--no-qfilter --lr-actor 3e-4",
@@ -77,9 +79,5 @@ def table() -> str:
 if __name__ == "__main__":
     text = table()
     if "--write" in sys.argv:
-        path = os.path.join(HERE, "README.md")
-        readme = open(path).read()
-        head, rest = readme.split("<!-- stack2-confirm -->\n")
-        readme = head + "<!-- stack2-confirm -->\n" + text + "\n" + rest[rest.index("<!-- /stack2-confirm -->"):]
-        open(path, "w").write(readme)
+        plot_results.write_between_markers(os.path.join(HERE, "README.md"), "stack2-confirm", text)
     print(text)

@@ -8,6 +8,8 @@ import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
+import plot_results  # noqa: E402  (the repository's results tables)
 ARMS = {  # arm folder, from here: (flags beyond the search's common ones, precision)
     "../stack2/oe": ("(the paper's form)", "fp32"),
     "../stack2/no-qfilter": ("--no-qfilter", "fp32"),
@@ -56,9 +58,5 @@ def table() -> str:
 if __name__ == "__main__":
     text = table()
     if "--write" in sys.argv:
-        path = os.path.join(HERE, "README.md")
-        readme = open(path).read()
-        head, rest = readme.split("<!-- campaign-stage1 -->\n")
-        readme = head + "<!-- campaign-stage1 -->\n" + text + "\n" + rest[rest.index("<!-- /campaign-stage1 -->"):]
-        open(path, "w").write(readme)
+        plot_results.write_between_markers(os.path.join(HERE, "README.md"), "campaign-stage1", text)
     print(text)
