@@ -17,8 +17,9 @@ import torch
 import demos
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
+from errors import one_line
 from hardware import native_bf16_matmuls
-from runlog import check_writable, one_line, write_atomically
+from runlog import check_writable, write_atomically
 from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
                 rollout, success_text, summarise_episodes, train)
 

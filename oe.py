@@ -5,7 +5,7 @@ DDPG (Lillicrap et al. 2016) and Hindsight Experience Replay (Andrychowicz et al
 
 The file reads in the order of the paper:
   1. Config: every hyperparameter, named by its symbol in the paper.
-  2. Environments: BitFlip, the Gymnasium-Robotics Fetch tasks and FetchStack, under short names.
+  2. Environments: BitFlip, the Gymnasium-Robotics Fetch tasks and FetchStack, under short names (envs.py).
   3. Networks: actor pi(s, g) and critic Q(s, g, a) (DDPG, multi-goal as in UVFA).
   4. Normaliser of observations and goals.
   5. Replay buffer R of whole episodes; HER relabels goals when a minibatch is sampled.
@@ -15,7 +15,7 @@ The file reads in the order of the paper:
   9. Rollouts, with resets to demonstration states (IV-D), and the deterministic evaluation.
  10. The training loop (epochs / cycles / episodes / optimisation steps, as in HER), logging, checkpoints.
  11. Beside it: the command line in cli.py (flags, their checks, --resume, --play), checkpoints and
-     logs in runlog.py, demo files in demo_file.py, torchrun workers in distributed.py.
+     logs in runlog.py, demo files in demo_file.py, torchrun workers in distributed.py, the envs in envs.py.
 
 Equations, in the paper's notation (s includes the goal g):
   critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [r_min/(1-gamma), 0];  L_Q = mean (Q(s,a) - y)^2
@@ -34,10 +34,8 @@ Run:  python oe.py                                  (the paper's method on Fetch
 """
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
-import io
 import os
 import sys
 import time
@@ -51,11 +49,14 @@ import torch.nn as nn
 import demo_file
 from demo_file import get_sim_state, set_sim_state, sim_state_shapes  # noqa: F401  (the simulator states of IV-D)
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
+from envs import (  # noqa: F401  (section 2, the environments; the scripts and tests use them as oe.*)
+    SPARSE_MIN_REWARD, env_dims, env_id, make_env, min_reward)
+from errors import TrainingFault, UsageError  # noqa: F401  (the one-line errors; cli.py and the tests use oe.*)
 from hardware import native_bf16_matmuls
-from runlog import (  # noqa: F401  (the run's files and errors; cli.py, demos.py and the tests use them as oe.*)
-    CHECKPOINT, CHECKPOINT_FORMAT, TIMING_FIELDS, TrainingFault, UsageError, _progress, check_finite,
-    check_writable, epoch_row, epoch_summary, load_checkpoint, load_run_state, log_tensorboard, run_state,
-    save_checkpoint, start_run_dir, success_text, summarise_episodes, tensorboard_writer, write_atomically, write_logs)
+from runlog import (  # noqa: F401  (the run's files; cli.py, demos.py and the tests use them as oe.*)
+    CHECKPOINT, CHECKPOINT_FORMAT, TIMING_FIELDS, _progress, check_finite, check_writable, epoch_row, epoch_summary,
+    load_checkpoint, load_run_state, log_tensorboard, run_state, save_checkpoint, start_run_dir, success_text,
+    summarise_episodes, tensorboard_writer, write_atomically, write_logs)
 
 # == 1. Config =====================================================================================
 
@@ -168,67 +169,8 @@ class Config:
 
 
 # == 2. Environments ===============================================================================
-
-ENV_IDS = {"BitFlip": "BitFlip-v0", "FetchReach": "FetchReach-v4", "FetchPush": "FetchPush-v4",
-           "FetchSlide": "FetchSlide-v4", "FetchPickAndPlace": "FetchPickAndPlace-v4",
-           "FetchStack": "FetchStack2-v0", **{f"FetchStack{n}": f"FetchStack{n}-v0" for n in range(1, 7)}}
-
-
-def env_id(name: str) -> str:
-    if name in ENV_IDS:
-        return ENV_IDS[name]
-    if name in ENV_IDS.values():
-        return name
-    raise UsageError(f"unknown env {name!r}; choose one of {', '.join(ENV_IDS)}")
-
-
-def make_env(cfg: Config, render_size: int | None = None) -> gym.Env:
-    """The env of cfg; with render_size, rendering rgb_array frames of that width and height (videos)."""
-    gid = env_id(cfg.env)
-    if gid == "BitFlip-v0":
-        if render_size:
-            raise UsageError("BitFlip has no picture to render; --video needs a Fetch or FetchStack env")
-        import bitflip  # noqa: F401  (registers BitFlip-v0)
-        return gym.make(gid, n_bits=cfg.n_bits, discrete=cfg.discrete_bitflip, max_episode_steps=cfg.n_bits)
-    render = {"render_mode": "rgb_array", "width": render_size, "height": render_size} if render_size else {}
-    if gid.startswith("FetchStack"):
-        import fetch_stack  # noqa: F401  (registers FetchStack1-v0 ... FetchStack6-v0)
-        return gym.make(gid, reward_type=cfg.reward, **render)
-    with contextlib.redirect_stderr(io.StringIO()):     # its import prints a notice about Adroit envs
-        import gymnasium_robotics
-    gym.register_envs(gymnasium_robotics)
-    return consistent_observations(gym.make(gid, **render))
-
-
-def consistent_observations(env: gym.Env) -> gym.Env:
-    """Make a Fetch env observe the state it is in: mj_step leaves body positions a substep behind qpos;
-    Reach, Push and Slide call mj_forward after stepping, FetchPickAndPlace does not, so a reset to a
-    demo state (IV-D) could not reproduce its recorded observation. One mj_forward per step fixes it."""
-    import mujoco
-    u = env.unwrapped
-    if not u.block_gripper:
-        u._step_callback = lambda: mujoco.mj_forward(u.model, u.data)
-    return env
-
-
-SPARSE_MIN_REWARD = -1.0    # the Fetch tasks' and bit-flipping's rewards are in {-1, 0}
-
-
-def min_reward(env: gym.Env) -> float:
-    """r_min, the most negative reward of one step: FetchStack says it (-N with its step reward);
-    every other env here has sparse rewards in {-1, 0}."""
-    return float(getattr(env.unwrapped, "min_reward", SPARSE_MIN_REWARD))
-
-
-def env_dims(env: gym.Env) -> dict:
-    """Sizes of o, g and the stored action u, and the horizon T; a discrete action is stored as its
-    index (u = 1) and the env's number of actions is n_actions (the DQN branch, DQNAgent)."""
-    obs, act = env.observation_space, env.action_space
-    dims = dict(o=obs["observation"].shape[0], g=obs["desired_goal"].shape[0], T=env.spec.max_episode_steps)
-    if isinstance(act, gym.spaces.Discrete):
-        return {**dims, "u": 1, "n_actions": int(act.n)}
-    return {**dims, "u": act.shape[0]}
-
+# envs.py builds them under short names (env_id, make_env), with r_min (min_reward) and the sizes of o, g, u
+# and T (env_dims) that the networks and buffers below are built from.
 
 # == 3. Networks: pi(s, g) -> a in [-1, 1]^|A|, and Q(s, g, a) =====================================
 

@@ -1,6 +1,6 @@
 """What a training run writes and reads beside the algorithm: checkpoints (atomic, versioned), the
-TensorBoard log, progress.csv and its plot, the one-line summaries, and the errors that end a run in one
-line. oe.py imports it; it imports only plot_results of ours."""
+TensorBoard log, progress.csv and its plot, and the one-line summaries. oe.py imports it; it imports
+only plot_results and errors of ours."""
 from __future__ import annotations
 
 import contextlib
@@ -14,21 +14,7 @@ import numpy as np
 import torch
 
 import plot_results
-
-
-class UsageError(Exception):
-    """Bad input from the user: reported as one line and a non-zero exit, never a traceback."""
-
-
-class TrainingFault(Exception):
-    """A run that cannot go on (a loss or parameter not finite, a checkpoint that cannot be written):
-    one line and a non-zero exit, the last good checkpoint left as it was."""
-
-
-def one_line(text: str) -> str:
-    """An error's text as one line: newlines and other control characters escaped (text from a file
-    or a dataset's metadata can hold them), so that an error never spans lines or fakes a traceback."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+from errors import TrainingFault, UsageError
 
 
 LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "test_success_target", "train_success",

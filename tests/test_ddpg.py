@@ -53,7 +53,7 @@ def test_defaults_are_the_papers():
 def test_every_config_field_is_read_by_the_code():
     """No dead flags: each field is read as an attribute somewhere outside the Config class."""
     read = set()
-    for name in ("oe.py", "demos.py"):
+    for name in ("oe.py", "envs.py", "demos.py"):
         tree = ast.parse(open(os.path.join(ROOT, name)).read())
         for node in ast.walk(tree):
             if isinstance(node, ast.ClassDef) and node.name == "Config":

@@ -1,12 +1,13 @@
-"""The project's imports run one way: envs and leaf modules import none of ours, oe.py imports only
-those, and everything else imports oe (the command-line entry points aside)."""
+"""The project's imports run one way: the envs (bitflip, fetch_stack) and leaf modules import none of ours,
+runlog.py and envs.py only those, oe.py only all of these, and everything else imports oe (the command-line
+entry points aside)."""
 import ast
 import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = {os.path.splitext(f)[0] for f in os.listdir(ROOT) if f.endswith(".py")}
-LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "hardware"}
-BESIDE = {"runlog"}     # the run's files and errors, beside oe.py: it imports only leaves
+LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "hardware", "errors"}
+BESIDE = {"runlog", "envs"}     # the run's files, and the envs by name, beside oe.py: they import only leaves
 
 
 def imports_of(module: str) -> set:
