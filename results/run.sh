@@ -40,7 +40,9 @@ INFO
     seed_file "IN FLIGHT since $start, $(( $(date +%s) - t0 )) s so far; resume with the same command"
   done ) &
 copier=$!
-trap 'kill $copier 2>/dev/null' EXIT
+# the exit status is oe.py's, so that a queue of seeds goes on after a finished run and stops after a
+# failed one: the trap's kill of a copier already stopped fails, and under set -e would exit 1
+trap 'status=$?; kill $copier 2>/dev/null || true; exit $status' EXIT
 if [ -f "$dir/checkpoint.pt" ]; then
   (cd "$snap" && $launch oe.py --resume "$dir" ${epochs:+--epochs "$epochs"} --no-progress)
 else

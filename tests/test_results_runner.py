@@ -1,0 +1,52 @@
+"""results/run.sh, the runner of every committed curve: it trains from a snapshot of one commit, writes
+the curve and its seed file (command, commit), and exits with oe.py's status, so that a queue of seeds
+(`results/GROUP/run.sh VARIANT EPOCHS 0 1 2 -- FLAGS`) goes on after a finished run and stops after a failed one."""
+import glob
+import os
+import shutil
+import subprocess
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = ["--env", "BitFlip", "--n-bits", "4", "--epochs", "1", "--cycles", "2", "--optim-steps", "2",
+        "--hidden", "16", "--layers", "1", "--test-episodes", "2", "--demos", "none"]
+
+
+def project_commit(tmp_path):
+    """The project's code as one commit of a repository of its own (run.sh snapshots a commit)."""
+    repo = tmp_path / "repo"
+    os.makedirs(repo / "results")
+    for f in glob.glob(os.path.join(ROOT, "*.py")):
+        shutil.copy(f, repo)
+    shutil.copy(os.path.join(ROOT, "results", "run.sh"), repo / "results")
+    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.invalid"]
+    for cmd in (["init", "-q"], ["add", "-A"], ["commit", "-qm", "snapshot"]):
+        subprocess.run(git + cmd, cwd=repo, check=True, capture_output=True)
+    return repo
+
+
+def run_seeds(repo, tmp_path, *seeds, extra=()):
+    """A queue of seeds, as the results folders' run.sh scripts start them: one run.sh call per seed."""
+    env = {**os.environ, "OE_RUNS": str(tmp_path / "runs"), "OE_COPY_EVERY": "1",
+           "OE_COMMIT": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, text=True,
+                                       capture_output=True, check=True).stdout.strip()}
+    loop = 'for s in "$@"; do results/run.sh group variant "$s" ' + " ".join(TINY + list(extra)) + "; done"
+    return subprocess.run(["bash", "-euc", loop, "queue", *map(str, seeds)], cwd=repo, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_a_queue_of_seeds_runs_every_seed_and_writes_each_curve_with_its_command(tmp_path):
+    repo = project_commit(tmp_path)
+    done = run_seeds(repo, tmp_path, 0, 1)
+    assert done.returncode == 0, done.stderr
+    out = repo / "results" / "group" / "variant"
+    for seed in (0, 1):
+        assert (out / f"seed{seed}.csv").read_text().count("\n") == 2      # the header and one epoch
+        info = (out / f"seed{seed}.txt").read_text()
+        assert f"--seed {seed}" in info and "IN FLIGHT" not in info
+
+
+def test_a_failed_run_stops_the_queue_with_its_exit_status(tmp_path):
+    repo = project_commit(tmp_path)
+    failed = run_seeds(repo, tmp_path, 0, 1, extra=["--n-demos", "-3"])
+    assert failed.returncode == 2 and "error:" in failed.stderr
+    assert failed.stderr.count("error:") == 1                              # seed 1 never started
