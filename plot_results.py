@@ -177,6 +177,17 @@ def speedup(variants: dict, fast: str, slow: str, targets=(0.5, 0.9)) -> str:
     return "\n".join(lines)
 
 
+def window_mean(rows: list, column: str, steps: int, window: int = WINDOW) -> float | None:
+    """Mean of `column` over the `window` evaluations ending at `steps` (rows: a progress.csv read by
+    csv.DictReader); None where the run has not got there yet or did not log the column."""
+    if int(rows[-1]["env_steps"]) < steps:
+        return None
+    upto = [r.get(column) for r in rows if int(r["env_steps"]) <= steps][-window:]
+    if len(upto) < window or any(v in ("", "nan", None) for v in upto):
+        return None
+    return sum(float(v) for v in upto) / window
+
+
 def write_between_markers(path: str, marker: str, text: str):
     """Replace what stands between `<!-- marker -->` and `<!-- /marker -->` in the file at path by text
     (the tables that results scripts keep in their READMEs)."""

@@ -100,3 +100,13 @@ def test_target_policy_curves_are_drawn_and_tabled_as_variants_of_their_own(tmp_
     assert "| method | 0 | not reached |" in table and "| method | 1 | not reached |" in table
     assert "| method, target policy | 0 | 7,000 |" in table          # seed 1 has no target-policy curve:
     assert "| method, target policy | 1 | 0.80 [0.80, 0.80] |" in table    # one seed in the interval table
+
+
+def test_a_window_mean_averages_the_evaluations_ending_at_a_mark_and_only_once_the_run_is_there():
+    rows = [{"env_steps": str(1000 * (i + 1)), "test_success": str(v), "test_success_target": "nan"}
+            for i, v in enumerate([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])]
+    assert plot_results.window_mean(rows, "test_success", 6000) == np.mean([0.2, 0.4, 0.6, 0.8, 1.0])
+    assert plot_results.window_mean(rows, "test_success", 5000) == np.mean([0.0, 0.2, 0.4, 0.6, 0.8])
+    assert plot_results.window_mean(rows, "test_success", 4000) is None          # fewer than 5 evaluations
+    assert plot_results.window_mean(rows, "test_success", 7000) is None          # not there yet
+    assert plot_results.window_mean(rows, "test_success_target", 6000) is None   # not logged

@@ -18,18 +18,7 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "bc-only-lra3e-4": "--bc-only --lr-actor 3e-4",
     "oe": "(the paper's form: defaults)",
 }
-WINDOW, MARKS = 5, (300_000, 500_000, 1_000_000)
-
-
-def window_mean(rows, column: str, steps: int) -> float | None:
-    """Mean of `column` over the WINDOW evaluations ending at `steps`; None if the run is not there yet
-    or did not log the column."""
-    if int(rows[-1]["env_steps"]) < steps:
-        return None
-    upto = [r.get(column) for r in rows if int(r["env_steps"]) <= steps][-WINDOW:]
-    if any(v in ("", "nan", None) for v in upto):
-        return None
-    return sum(float(v) for v in upto) / WINDOW
+WINDOW, MARKS = plot_results.WINDOW, (300_000, 500_000, 1_000_000)
 
 
 def shown(x: float | None) -> str:
@@ -60,15 +49,15 @@ def table() -> str:
             with open(os.path.join(folder, name)) as f:
                 runs[name[4:-4]] = list(csv.DictReader(f))
         for seed, rows in runs.items():
-            actor = " / ".join(shown(window_mean(rows, "test_success", m)) for m in MARKS)
-            target = " / ".join(shown(window_mean(rows, "test_success_target", m)) for m in MARKS)
+            actor = " / ".join(shown(plot_results.window_mean(rows, "test_success", m)) for m in MARKS)
+            target = " / ".join(shown(plot_results.window_mean(rows, "test_success_target", m)) for m in MARKS)
             lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {best_window(rows, 'test_success')} | {target} "
                          f"| {best_window(rows, 'test_success_target')} | {int(rows[-1]['env_steps']):,} |")
         reached = [m for m in MARKS if all(int(r[-1]["env_steps"]) >= m for r in runs.values())]
         if reached:
             m = reached[-1]
             for column, who in (("test_success", "actor"), ("test_success_target", "target policy")):
-                values = [window_mean(r, column, m) for r in runs.values()]
+                values = [plot_results.window_mean(r, column, m) for r in runs.values()]
                 values = [v for v in values if v is not None]
                 if values:
                     medians.append(f"- `{variant}`, {who}: median over {len(values)} seed(s) at {m // 1000}k: "

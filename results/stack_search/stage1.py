@@ -1,8 +1,9 @@
 """The campaign's stage-1 table (results/stack_search/README.md, between the campaign-stage1 markers):
-for each arm and seed, the 5-evaluation mean of test success at 100k, 200k, 300k, 500k and 1M env steps and
-the share of demo rows the Q-filter kept (mean over the run: 1.00 means it filtered nothing) and the
-steps run so far, read from the committed curves (the paper's form, --no-qfilter and BC alone from
-results/stack2, fp32 at the search's settings, as references).  python results/stack_search/stage1.py [--write]"""
+for each arm and seed, the 5-evaluation mean of test success at 100k, 200k, 300k, 500k and 1M env steps (of
+the actor, and of the target policy where the run tested it with --test-target-policy), the share of demo
+rows the Q-filter kept (mean over the run: 1.00 means it filtered nothing) and the steps run so far, read
+from the committed curves (the paper's form, --no-qfilter and BC alone from results/stack2, fp32 at the
+search's settings, as references).  python results/stack_search/stage1.py [--write]"""
 import csv
 import os
 import sys
@@ -26,13 +27,11 @@ ARMS = {  # arm folder, from here: (flags beyond the search's common ones, preci
     "bc-only-lra3e-4-wd0.01": ("--bc-only --lr-actor 3e-4 --actor-weight-decay 0.01", "fp32"),
     "margin1-lra3e-4-wd0.1": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1", "fp32"),
 }
-WINDOW, MARKS = 5, (100_000, 200_000, 300_000, 500_000, 1_000_000)
+MARKS = (100_000, 200_000, 300_000, 500_000, 1_000_000)
 
 
-def window_mean(rows, steps):
-    """Mean test success of the WINDOW evaluations ending at `steps`, or '' if the run is not there yet."""
-    upto = [float(r["test_success"]) for r in rows if int(r["env_steps"]) <= steps]
-    return f"{sum(upto[-WINDOW:]) / WINDOW:.2f}" if int(rows[-1]["env_steps"]) >= steps else ""
+def shown(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
 
 
 def kept_share(rows) -> str:
@@ -43,15 +42,17 @@ def kept_share(rows) -> str:
 
 def table() -> str:
     lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k / 1M "
-             "| demo rows kept | env steps so far |", "|---|---|---|---:|---:|---:|---:|"]
+             "| target policy, the same | demo rows kept | env steps so far |", "|---|---|---|---:|---:|---:|---:|---:|"]
     for arm, (flags, precision) in ARMS.items():
         if not os.path.isdir(os.path.join(HERE, arm)):
             continue                                    # queued, not yet run
         for name in sorted(f for f in os.listdir(os.path.join(HERE, arm)) if f.endswith(".csv")):
             with open(os.path.join(HERE, arm, name)) as f:
                 rows = list(csv.DictReader(f))
-            marks = " / ".join(window_mean(rows, m) or "-" for m in MARKS)
-            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {marks} | {kept_share(rows)} "
+            actor, target = (" / ".join(shown(plot_results.window_mean(rows, column, m)) for m in MARKS)
+                             for column in ("test_success", "test_success_target"))
+            target = "-" if set(target.split(" / ")) == {"-"} else target     # run without --test-target-policy
+            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {actor} | {target} | {kept_share(rows)} "
                          f"| {int(rows[-1]['env_steps']):,} |")
     return "\n".join(lines)
 
