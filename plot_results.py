@@ -188,6 +188,11 @@ def window_mean(rows: list, column: str, steps: int, window: int = WINDOW) -> fl
     return sum(float(v) for v in upto) / window
 
 
+def shown(x: float | None) -> str:
+    """A table cell: the figure to 2 decimals, '-' where there is none (window_mean's None)."""
+    return "-" if x is None else f"{x:.2f}"
+
+
 def write_between_markers(path: str, marker: str, text: str):
     """Replace what stands between `<!-- marker -->` and `<!-- /marker -->` in the file at path by text
     (the tables that results scripts keep in their READMEs)."""

@@ -21,10 +21,6 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
 WINDOW, MARKS = plot_results.WINDOW, (300_000, 500_000, 1_000_000)
 
 
-def shown(x: float | None) -> str:
-    return "-" if x is None else f"{x:.2f}"
-
-
 def best_window(rows, column: str) -> str:
     """The highest WINDOW-evaluation mean of `column` over the run and the env steps where it ends."""
     if any(r.get(column) in ("", "nan", None) for r in rows) or len(rows) < WINDOW:
@@ -49,8 +45,8 @@ def table() -> str:
             with open(os.path.join(folder, name)) as f:
                 runs[name[4:-4]] = list(csv.DictReader(f))
         for seed, rows in runs.items():
-            actor = " / ".join(shown(plot_results.window_mean(rows, "test_success", m)) for m in MARKS)
-            target = " / ".join(shown(plot_results.window_mean(rows, "test_success_target", m)) for m in MARKS)
+            actor, target = (" / ".join(plot_results.shown(plot_results.window_mean(rows, column, m))
+                                        for m in MARKS) for column in ("test_success", "test_success_target"))
             lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {best_window(rows, 'test_success')} | {target} "
                          f"| {best_window(rows, 'test_success_target')} | {int(rows[-1]['env_steps']):,} |")
         reached = [m for m in MARKS if all(int(r[-1]["env_steps"]) >= m for r in runs.values())]

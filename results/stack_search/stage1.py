@@ -30,10 +30,6 @@ ARMS = {  # arm folder, from here: (flags beyond the search's common ones, preci
 MARKS = (100_000, 200_000, 300_000, 500_000, 1_000_000)
 
 
-def shown(x: float | None) -> str:
-    return "-" if x is None else f"{x:.2f}"
-
-
 def kept_share(rows) -> str:
     """Mean share of the demo rows the Q-filter kept over the run's epochs; '-' for BC alone (no filter)."""
     kept = [float(r["qfilter_accept"]) for r in rows if r["qfilter_accept"] not in ("", "nan")]
@@ -42,18 +38,20 @@ def kept_share(rows) -> str:
 
 def table() -> str:
     lines = ["| arm | flags | precision | seed | 5-eval mean at 100k / 200k / 300k / 500k / 1M "
-             "| target policy, the same | demo rows kept | env steps so far |", "|---|---|---|---:|---:|---:|---:|---:|"]
+             "| target policy, the same | demo rows kept | env steps so far |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
     for arm, (flags, precision) in ARMS.items():
         if not os.path.isdir(os.path.join(HERE, arm)):
             continue                                    # queued, not yet run
         for name in sorted(f for f in os.listdir(os.path.join(HERE, arm)) if f.endswith(".csv")):
             with open(os.path.join(HERE, arm, name)) as f:
                 rows = list(csv.DictReader(f))
-            actor, target = (" / ".join(shown(plot_results.window_mean(rows, column, m)) for m in MARKS)
+            actor, target = ([plot_results.window_mean(rows, column, m) for m in MARKS]
                              for column in ("test_success", "test_success_target"))
-            target = "-" if set(target.split(" / ")) == {"-"} else target     # run without --test-target-policy
-            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {actor} | {target} | {kept_share(rows)} "
-                         f"| {int(rows[-1]['env_steps']):,} |")
+            actor, target = (" / ".join(map(plot_results.shown, means)) if means != [None] * len(MARKS) else "-"
+                             for means in (actor, target))      # '-': a run without --test-target-policy
+            lines.append(f"| `{arm}` | `{flags}` | {precision} | {name[4:-4]} | {actor} | {target} "
+                         f"| {kept_share(rows)} | {int(rows[-1]['env_steps']):,} |")
     return "\n".join(lines)
 
 
