@@ -109,6 +109,7 @@ class Config:
     bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
     qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
     bc_mean_kept: bool = F(False, "beyond the paper: L_BC averaged over the rows the Q-filter keeps, not summed")
+    bc_half_life: int = F(0, "beyond the paper: lambda2 halves every this many env steps (0: constant, the paper's)")
     qfilter_margin: float = F(0.0, "beyond the paper: drop BC only where Q(s,pi) wins by > this many RMS critic errors")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
     bc_only: bool = F(False, "behaviour cloning alone (the paper's BC baseline): no critic, reward, filter or resets")
@@ -165,7 +166,8 @@ class Config:
             return "dqn" if dqn else "ddpg"
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
         return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "") + \
-            (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "")
+            (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "") + \
+            (f"-bchalf{self.bc_half_life}" if self.bc_half_life else "")
 
 
 # == 2. Environments ===============================================================================
@@ -393,15 +395,23 @@ def bc_loss(pi: torch.Tensor, a: torch.Tensor, keep: torch.Tensor) -> torch.Tens
     return torch.sum(torch.square(pi - a).sum(-1) * keep)
 
 
-def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Config) -> torch.Tensor:
+def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Config,
+               bc_scale: float = 1.0) -> torch.Tensor:
     """The actor follows lambda1 * grad J - lambda2 * grad L_BC (Section IV-B), i.e. it minimises
 
-        lambda1 * (-mean Q(s, pi(s)) + action_l2 * mean pi^2)  +  lambda2 * L_BC.
+        lambda1 * (-mean Q(s, pi(s)) + action_l2 * mean pi^2)  +  bc_scale * lambda2 * L_BC.
 
-    One expression for every variant: without demos l_bc is 0, and --no-bc drops only its term.
+    One expression for every variant: without demos l_bc is 0, and --no-bc drops only its term;
+    bc_scale is 1 in the paper (bc_decay: --bc-half-life, beyond it).
     """
     l_rl = -q_pi.mean() + cfg.action_l2 * torch.square(pi).mean()
-    return cfg.lambda1 * l_rl + (cfg.lambda2 * l_bc if cfg.bc else 0.0)
+    return cfg.lambda1 * l_rl + (bc_scale * cfg.lambda2 * l_bc if cfg.bc else 0.0)
+
+
+def bc_decay(cfg: Config, env_steps: int) -> float:
+    """Beyond the paper (--bc-half-life H): lambda2's factor 2^(-t/H) after t env steps, so that the actor
+    leans on the critic more as training goes (1 throughout with H = 0, the paper's constant lambda2)."""
+    return 0.5 ** (env_steps / cfg.bc_half_life) if cfg.bc_half_life else 1.0
 
 
 # == 8. The agent: acting, the update step, the target networks ====================================
@@ -487,9 +497,10 @@ class Agent:
             u[random] = rng.uniform(-1.0, 1.0, (int(random.sum()), u.shape[1]))
         return u.astype(np.float32)
 
-    def update(self, batch: dict) -> dict:
+    def update(self, batch: dict, bc_scale: float = 1.0) -> dict:
         """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC
-        with the Q-filter. Under --precision bf16 the hidden layers' matmuls run in bfloat16."""
+        with the Q-filter (lambda2 times bc_scale, see bc_decay). Under --precision bf16 the hidden
+        layers' matmuls run in bfloat16."""
         cfg = self.cfg
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"]), self.tensor(batch["r"])
@@ -512,7 +523,8 @@ class Agent:
         l_bc = bc_loss(pi[d], a[d], keep)
         n_demo = len(keep)
         # --bc-mean-kept: lambda2 * N_D / kept = 1 / kept, the mean over the kept rows
-        l_pi = actor_loss(q_pi, pi, l_bc * n_demo / keep.sum().clamp(min=1) if cfg.bc_mean_kept else l_bc, cfg)
+        l_pi = actor_loss(q_pi, pi, l_bc * n_demo / keep.sum().clamp(min=1) if cfg.bc_mean_kept else l_bc, cfg,
+                          bc_scale)
         self.step(self.actor, self.actor_opt, l_pi)
         self.critic.requires_grad_(True)
 
@@ -607,8 +619,9 @@ class DQNAgent(Agent):
             a[random] = rng.integers(0, q.shape[1], int(random.sum()))
         return a[:, None].astype(np.float32)
 
-    def update(self, batch: dict) -> dict:
-        """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a')."""
+    def update(self, batch: dict, bc_scale: float = 1.0) -> dict:
+        """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a').
+        (bc_scale is DDPG's: DQN learns without demonstrations.)"""
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"][:, 0]).long(), self.tensor(batch["r"])
         with torch.no_grad(), self.autocast():
@@ -744,8 +757,10 @@ class Run:
         # the normaliser sees the new episodes' transitions, relabelled as training will see them
         self.agent.update_normalizer(sample_her_transitions(
             ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
+        bc_scale = bc_decay(cfg, self.env_steps)
         for _ in range(cfg.optim_steps):
-            stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng)))
+            stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng),
+                                           bc_scale))
             self.optim_steps += 1
         self.agent.update_targets()
         self.agent.refresh_acting_weights()

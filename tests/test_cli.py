@@ -230,6 +230,10 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--actor-weight-decay", "-0.1"], ["--actor-weight-decay", "at least 0"]),
     (["--env", "BitFlip", "--actor-weight-decay", "0.1"], ["--actor-weight-decay", "DQN"]),
     (["--env", "BitFlip", "--lr-actor", "1e-4"], ["--lr-actor", "DQN"]),
+    (["--bc-half-life", "-1"], ["--bc-half-life", "at least 0"]),
+    (["--bc-only", "--bc-half-life", "100000"], ["--bc-half-life", "--bc-only"]),
+    (["--no-bc", "--no-qfilter", "--bc-half-life", "100000"], ["--bc-half-life", "--bc"]),
+    (["--env", "FetchReach", "--bc-half-life", "100000"], ["--bc-half-life", "demonstrations"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)

@@ -354,6 +354,43 @@ def test_the_q_filter_margin_keeps_a_demo_action_unless_the_policy_wins_by_more_
     assert oe.Config(qfilter_margin=1.0, demos="x.npz").method_name() == "oe-qmargin1"
 
 
+def test_bc_half_life_halves_lambda2_every_h_env_steps_and_zero_keeps_the_papers_constant():
+    """Beyond the paper (--bc-half-life H): lambda2's factor is 2^(-t/H) after t env steps."""
+    cfg = oe.Config(bc_half_life=100_000, demos="x.npz")
+    assert [oe.bc_decay(cfg, t) for t in (0, 100_000, 200_000)] == [1.0, 0.5, 0.25]
+    assert oe.bc_decay(cfg, 50_000) == pytest.approx(2 ** -0.5)
+    assert oe.bc_decay(oe.Config(demos="x.npz"), 10**7) == 1.0
+    assert cfg.method_name() == "oe-bchalf100000"
+
+
+def test_the_decayed_bc_weight_scales_exactly_the_bc_part_of_the_actors_gradient():
+    """update(batch, bc_scale): the actor's gradient is that of --no-bc plus bc_scale times the BC part;
+    the critic's step does not depend on it."""
+    batch = mixed_batch()
+    cfg, with_bc = agent_pair(bc=True, qfilter=False)
+    no_bc, scaled = copy.deepcopy(with_bc), copy.deepcopy(with_bc)
+    no_bc.cfg = dataclasses_replace(cfg, bc=False)
+    with_bc.update(batch)
+    no_bc.update(batch)
+    scaled.update(batch, bc_scale=0.25)
+    bc_part = actor_grads(with_bc) - actor_grads(no_bc)
+    torch.testing.assert_close(actor_grads(scaled) - actor_grads(no_bc), 0.25 * bc_part, atol=1e-7, rtol=1e-4)
+    for a, b in zip(scaled.critic.parameters(), with_bc.critic.parameters()):
+        torch.testing.assert_close(a, b)
+
+
+def test_each_cycle_trains_with_the_bc_weight_of_the_env_steps_so_far(pick_file, monkeypatch):
+    """The trainer passes bc_decay(cfg, env steps after the cycle's episodes) to every update of the cycle."""
+    run = oe.Run(oe.Config(env="FetchPickAndPlace", demos=pick_file, n_demos=4, cycles=2, optim_steps=3, num_envs=1,
+                           test_episodes=1, batch_size=32, demo_rows=8, hidden=16, layers=1, bc_half_life=50,
+                           progress=False, run_dir="unused"))
+    seen = []
+    monkeypatch.setattr(run.agent, "update", lambda batch, bc_scale=1.0: seen.append(bc_scale) or {})
+    run.train_cycle([])
+    run.train_cycle([])
+    assert seen == [0.5 ** (50 / 50)] * 3 + [0.5 ** (100 / 50)] * 3
+
+
 def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keeps(monkeypatch):
     """Beyond the paper (--bc-mean-kept): the actor's BC gradient is grad mean_{kept} ||pi - a||^2,
     whatever fraction the filter keeps; the paper's form is lambda2 * grad sum_{kept}."""
