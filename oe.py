@@ -760,7 +760,7 @@ class Run:
         bc_scale = bc_decay(cfg, self.env_steps)
         for _ in range(cfg.optim_steps):
             stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng),
-                                           bc_scale))
+                                           bc_scale=bc_scale))
             self.optim_steps += 1
         self.agent.update_targets()
         self.agent.refresh_acting_weights()
