@@ -165,6 +165,7 @@ def test_the_cli_reports_video_and_demo_errors_of_a_subprocess_in_one_line(tmp_p
 TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "1", "--optim-steps", "2", "--hidden", "8", "--layers", "1",
         "--test-episodes", "2", "--epochs", "1", "--no-progress"]
 NUMERIC = [f for f in oe.dataclasses.fields(oe.Config) if f.type in ("int", "float", "int | None", "float | None")]
+INTEGER = {f.name for f in NUMERIC if f.type.startswith("int")}
 
 
 def test_every_numeric_config_field_has_exactly_one_range():
@@ -178,7 +179,7 @@ def out_of_range(name: str):
     if name in cli.AT_LEAST_1:
         return [0, -5]
     if name in cli.AT_LEAST_0:
-        return [-1] if name == "seed" else [-1e-3, -1, float("nan"), float("inf")]
+        return [-1] if name in INTEGER else [-1e-3, -1, float("nan"), float("inf")]
     if name in cli.ABOVE_0:
         return [0.0, -1.0, float("nan"), float("inf")]
     return [-0.1, 2.0, float("nan")] + ([1.0] if name in cli.IN_0_1_OPEN else [])
