@@ -26,6 +26,8 @@ ARMS = {  # arm folder, from here: (flags beyond the search's common ones, preci
     "bc-only-lra3e-4-wd0.1": ("--bc-only --lr-actor 3e-4 --actor-weight-decay 0.1", "fp32"),
     "bc-only-lra3e-4-wd0.01": ("--bc-only --lr-actor 3e-4 --actor-weight-decay 0.01", "fp32"),
     "margin1-lra3e-4-wd0.1": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1", "fp32"),
+    "margin1-lra3e-4-wd0.1-bchl500k": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 "
+                                       "--bc-half-life 500000", "fp32"),
 }
 MARKS = (100_000, 200_000, 300_000, 500_000, 1_000_000)
 
