@@ -12,14 +12,23 @@ variant_flags() {
   esac
 }
 
-# run_variant GROUP "TASK FLAGS" VARIANT SEED...: one results/run.sh run per seed, the task's flags
-# (env, demos, budget) followed by the variant's.
+# run_seeds GROUP VARIANT "COMMON FLAGS" SEED... [-- the variant's flags]: one results/run.sh run per seed,
+# the common flags (the task: env, demos, budget) followed by the variant's.
+run_seeds() {
+  local group=$1 variant=$2 common=$3 seed seeds=()
+  shift 3
+  while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
+  [ $# -gt 0 ] && shift
+  for seed in "${seeds[@]}"; do
+    results/run.sh "$group" "$variant" "$seed" $common "$@"
+  done
+}
+
+# run_variant GROUP "TASK FLAGS" VARIANT SEED...: run_seeds with the flags of a named method variant.
 run_variant() {
   [ $# -ge 4 ] || { echo "usage: $0 VARIANT SEED..." >&2; exit 2; }
-  local group=$1 task=$2 variant=$3 seed
+  local group=$1 task=$2 variant=$3
   shift 3
   variant_flags "$variant"
-  for seed in "$@"; do
-    results/run.sh "$group" "$variant" "$seed" $task $flags
-  done
+  run_seeds "$group" "$variant" "$task" "$@" -- $flags
 }

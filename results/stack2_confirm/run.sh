@@ -8,10 +8,6 @@
 # Usage: results/stack2_confirm/run.sh VARIANT EPOCHS SEED... [-- the variant's oe.py flags]
 set -eu
 variant=$1 epochs=$2; shift 2
-seeds=()
-while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
-[ $# -gt 0 ] && shift
-for seed in "${seeds[@]}"; do
-  results/run.sh stack2_confirm "$variant" "$seed" --env FetchStack2 --epochs "$epochs" --cycles 50 \
-    --test-episodes 50 --precision fp32 --test-target-policy "$@"
-done
+. "$(dirname "$0")/../variants.sh"
+run_seeds stack2_confirm "$variant" "--env FetchStack2 --epochs $epochs --cycles 50 --test-episodes 50 \
+  --precision fp32 --test-target-policy" "$@"

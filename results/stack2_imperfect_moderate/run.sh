@@ -12,13 +12,9 @@
 #        run.sh margin1-lra3e-4-wd0.1 50 0 1 -- --qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1
 set -eu
 variant=$1 epochs=$2; shift 2
-seeds=()
-while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
-[ $# -gt 0 ] && shift
+. "$(dirname "$0")/../variants.sh"
 demos=$(pwd)/demos/FetchStack2-v0-imperfect-moderate.npz
 [ -f "$demos" ] || python demos.py --env FetchStack2 --episodes 100 --noise 0.1 --detour 0.05 \
   --success-rate 0.6 --out "$demos"
-for seed in "${seeds[@]}"; do
-  results/run.sh stack2_imperfect_moderate "$variant" "$seed" --env FetchStack2 --demos "$demos" \
-    --epochs "$epochs" --cycles 50 --test-episodes 50 --precision auto --test-target-policy "$@"
-done
+run_seeds stack2_imperfect_moderate "$variant" "--env FetchStack2 --demos $demos --epochs $epochs --cycles 50 \
+  --test-episodes 50 --precision auto --test-target-policy" "$@"

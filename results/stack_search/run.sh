@@ -8,10 +8,5 @@
 #   ARM names the folder (results/stack_search/ARM); the flags after -- are the arm's factor.
 set -eu
 arm=$1 epochs=$2; shift 2
-seeds=()
-while [ $# -gt 0 ] && [ "$1" != "--" ]; do seeds+=("$1"); shift; done
-[ $# -gt 0 ] && shift
-for seed in "${seeds[@]}"; do
-  results/run.sh stack_search "$arm" "$seed" --env FetchStack2 --epochs "$epochs" --cycles 50 --test-episodes 50 \
-    --precision auto "$@"
-done
+. "$(dirname "$0")/../variants.sh"
+run_seeds stack_search "$arm" "--env FetchStack2 --epochs $epochs --cycles 50 --test-episodes 50 --precision auto" "$@"
