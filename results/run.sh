@@ -21,6 +21,14 @@ cmd="$launch oe.py $* --seed $seed --no-progress"
 start=$(date -u +%FT%TZ); t0=$(date +%s)
 # a resume runs to the --epochs the command asks for (so a finished run can be extended)
 epochs=$(printf '%s\n' "$@" | grep -A1 -x -- --epochs | tail -n +2 | head -1)
+# a run already trained that far is left alone: its seed file keeps the start and wall time of the
+# invocations that trained it (progress.csv is never ahead of the checkpoint: oe.py writes it second)
+if [ -n "$epochs" ] && [ -f "$dir/checkpoint.pt" ] && [ -f "$dir/progress.csv" ]; then
+  trained=$(tail -n 1 "$dir/progress.csv" | cut -d, -f1)
+  if [ "$trained" -ge "$epochs" ] 2>/dev/null; then
+    echo "$dir is trained to epoch $trained of $epochs: nothing to do"; exit 0
+  fi
+fi
 cpuinfo() { sed -n "s/^$1[[:space:]]*: //p" /proc/cpuinfo | head -1; }
 machine="$(uname -n), $(nproc) cores, $(cpuinfo 'model name') (cpu family $(cpuinfo 'cpu family'), model $(cpuinfo model)), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')"
 seed_file() {  # the curve so far and how it was made; $1: the wall line

@@ -50,3 +50,13 @@ def test_a_failed_run_stops_the_queue_with_its_exit_status(tmp_path):
     failed = run_seeds(repo, tmp_path, 0, 1, extra=["--n-demos", "-3"])
     assert failed.returncode == 2 and "error:" in failed.stderr
     assert failed.stderr.count("error:") == 1                              # seed 1 never started
+
+
+def test_a_run_already_trained_that_far_is_left_alone_with_its_seed_file(tmp_path):
+    repo = project_commit(tmp_path)
+    assert run_seeds(repo, tmp_path, 0).returncode == 0
+    out = repo / "results" / "group" / "variant"
+    before = {f: (out / f).read_bytes() for f in ("seed0.csv", "seed0.txt")}
+    again = run_seeds(repo, tmp_path, 0)                                   # as a resumed queue does
+    assert again.returncode == 0 and "nothing to do" in again.stdout
+    assert {f: (out / f).read_bytes() for f in before} == before           # start and wall time kept
