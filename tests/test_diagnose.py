@@ -123,3 +123,21 @@ def test_the_auc_is_the_chance_that_the_first_group_is_valued_higher_at_the_same
     steps_differ = np.array([[0.0, 5.0]]), np.array([[1.0, 1.0]])   # above at step 1 only, not across steps
     assert diagnose.auc_by_step(*steps_differ) == 0.5
     assert np.isnan(diagnose.auc_by_step(np.zeros((0, 3)), low))
+
+
+def test_the_critic_ascent_trains_the_actor_alone_at_the_scaled_rl_weight(runs):
+    """results/stack_search/critic_ascent.py: the actor moves, the critic and the target networks stay as
+    saved, and the RL term's weight is m lambda1 (m = 0: cloning alone)."""
+    import importlib.util
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack_search",
+                        "critic_ascent.py")
+    spec = importlib.util.spec_from_file_location("critic_ascent", path)
+    ascent = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ascent)
+    saved = diagnose.restore(runs["oe"]).agent
+    moved = ascent.ascend(runs["oe"], 10.0, 3, seed=0)
+    assert moved.cfg.lambda1 == pytest.approx(10 * saved.cfg.lambda1)
+    same = lambda a, b: all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))  # noqa: E731
+    assert same(moved.critic, saved.critic) and same(moved.critic_targ, saved.critic_targ)
+    assert same(moved.actor_targ, saved.actor_targ) and not same(moved.actor, saved.actor)
+    assert 0.0 <= ascent.play(runs["oe"], moved, 2)["success"] <= 1.0
