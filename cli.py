@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
 AT_LEAST_1 = ("n_bits", "epochs", "cycles", "num_envs", "optim_steps", "test_episodes", "hidden", "layers",
               "batch_size", "buffer_size", "her_k", "n_demos", "demo_rows", "torch_threads")
 AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_margin", "actor_weight_decay",
-              "bc_half_life")
+              "bc_half_life", "target_noise")
 ABOVE_0 = ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps")
 IN_0_1 = ("polyak", "random_eps", "reset_prob")          # probabilities and the averaging weight: [0, 1]
 IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are clipped to r_min / (1 - gamma)
@@ -123,6 +123,9 @@ def config_from_args(given: dict) -> Config:
         if clash:
             raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
                              f"cannot go with it")
+    if cfg.target_noise and (cfg.bc_only or env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip):
+        raise UsageError("--target-noise smooths the target action pi'(s') of DDPG's critic: --bc-only has no "
+                         "critic, and BitFlip's DQN no actor (add --no-discrete-bitflip)")
     actor_flags = [n for n in ("lr_actor", "actor_weight_decay") if n in given]
     if env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip and actor_flags:
         raise UsageError(f"--{actor_flags[0].replace('_', '-')} sets DDPG's actor; BitFlip's discrete actions are "

@@ -88,6 +88,7 @@ class Config:
     actor_weight_decay: float = F(0.0, "beyond the paper: the actor's AdamW weight decay (0: Adam)")
     gamma: float = F(0.98, "gamma, discount (HER: 0.98)")
     polyak: float = F(0.95, "tau: target <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
+    target_noise: float = F(0.0, "beyond the paper: TD3's target policy smoothing, std of the noise on pi'(s') in y")
     batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with, the paper)")
     buffer_size: int = F(1_000_000, "|R|, transitions kept in the agent's replay buffer (HER: 1e6)")
     action_l2: float = F(1.0, "weight of the L2 penalty on the actor's actions (HER: 1.0)")
@@ -167,7 +168,8 @@ class Config:
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
         return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "") + \
             (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "") + \
-            (f"-bchalf{self.bc_half_life}" if self.bc_half_life else "")
+            (f"-bchalf{self.bc_half_life}" if self.bc_half_life else "") + \
+            (f"-tnoise{self.target_noise:g}" if self.target_noise else "")
 
 
 # == 2. Environments ===============================================================================
@@ -416,6 +418,8 @@ def bc_decay(cfg: Config, env_steps: int) -> float:
 
 # == 8. The agent: acting, the update step, the target networks ====================================
 
+TARGET_NOISE_CLIP = 2.5          # --target-noise's eps is clipped to +-2.5 sigma: TD3's 0.5 for its sigma 0.2
+
 class Agent:
     def __init__(self, cfg: Config, dims: dict, r_min: float):
         self.init_inputs(cfg, dims, r_min)
@@ -555,9 +559,18 @@ class Agent:
     @torch.no_grad()
     def bellman_target(self, x2: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         """The critic's regression target y = r + gamma * Q'(s', pi'(s')), from the target networks
-        (their hidden layers in bf16 under --precision bf16; Q' and y in fp32)."""
+        (their hidden layers in bf16 under --precision bf16; Q' and y in fp32). Beyond the paper
+        (--target-noise sigma, TD3's target policy smoothing): y = r + gamma * Q'(s', clip(pi'(s') + eps, -1, 1)),
+        eps ~ N(0, sigma^2) clipped to +-TARGET_NOISE_CLIP sigma, so that the critic is fitted to be smooth
+        in the action around the policy's, where the actor follows its gradient."""
         with self.autocast():
-            q_next = self.critic_targ(x2, self.actor_targ(x2))
+            a2 = self.actor_targ(x2)
+            if self.cfg.target_noise:
+                # drawn on the CPU from torch's generator, whose state the checkpoint keeps, on any device
+                sigma = self.cfg.target_noise
+                eps = torch.randn(a2.shape).clamp(-TARGET_NOISE_CLIP, TARGET_NOISE_CLIP).to(a2.device) * sigma
+                a2 = (a2 + eps).clamp(-1.0, 1.0)
+            q_next = self.critic_targ(x2, a2)
         return critic_target(r, q_next, self.cfg.gamma, self.clip_return)
 
     def update_bc(self, batch: dict) -> dict:

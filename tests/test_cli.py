@@ -234,6 +234,9 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--bc-only", "--bc-half-life", "100000"], ["--bc-half-life", "--bc-only"]),
     (["--no-bc", "--no-qfilter", "--bc-half-life", "100000"], ["--bc-half-life", "--bc"]),
     (["--env", "FetchReach", "--bc-half-life", "100000"], ["--bc-half-life", "demonstrations"]),
+    (["--target-noise", "-0.2"], ["--target-noise", "at least 0"]),
+    (["--bc-only", "--target-noise", "0.2"], ["--target-noise", "--bc-only"]),
+    (["--env", "BitFlip", "--target-noise", "0.2"], ["--target-noise", "DQN"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)

@@ -120,3 +120,33 @@ def test_actor_weight_decay_shrinks_only_the_actors_weights_and_zero_keeps_the_p
         agent.update(batch)
         for k, v in agent.actor.state_dict().items():
             torch.testing.assert_close(v, before[k] * (1 - cfg.lr_actor * wd))
+
+
+def test_target_noise_smooths_the_target_action_within_its_clip_and_zero_keeps_the_papers_target():
+    """Beyond the paper (--target-noise sigma, TD3): y = r + gamma Q'(s', clip(pi'(s') + eps, -1, 1)), eps
+    ~ N(0, sigma^2) clipped to +-2.5 sigma. A target critic that returns its action's first component shows
+    the action it was given: (y - r) / gamma."""
+    class FirstComponent(torch.nn.Module):
+        def forward(self, x, a):
+            return a[:, 0]
+
+    class Constant(torch.nn.Module):
+        def forward(self, x):
+            return torch.full((len(x), 4), 0.9)
+
+    dims, n = {"o": 10, "g": 3, "u": 4, "T": 5}, 20_000
+    x2, r = torch.zeros(n, 13), -torch.ones(n)          # r = -1 keeps y inside its clip range [-50, 0]
+    actions = {}
+    for sigma in (0.0, 0.2):
+        cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=1, target_noise=sigma).resolved()
+        agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
+        agent.actor_targ, agent.critic_targ = Constant(), FirstComponent()
+        torch.manual_seed(0)
+        actions[sigma] = (agent.bellman_target(x2, r) - r) / cfg.gamma
+        torch.manual_seed(0)
+        torch.testing.assert_close((agent.bellman_target(x2, r) - r) / cfg.gamma, actions[sigma])  # seeded
+    torch.testing.assert_close(actions[0.0], torch.full((n,), 0.9))
+    noisy = actions[0.2]
+    assert noisy.min() >= 0.9 - 2.5 * 0.2 - 1e-5 and noisy.max() <= 1.0 + 1e-5     # eps clipped, then the action
+    at_bound = (noisy > 1.0 - 1e-5).float().mean().item()
+    assert abs(at_bound - 0.3085) < 0.02                                           # P(eps > 0.1) = P(z > 0.5)
