@@ -28,6 +28,12 @@ ARMS = {  # arm folder, from here: (flags beyond the search's common ones, preci
     "margin1-lra3e-4-wd0.1": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1", "fp32"),
     "margin1-lra3e-4-wd0.1-bchl500k": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 "
                                        "--bc-half-life 500000", "fp32"),
+    "margin1-lra3e-4-wd0.1-tnoise0.2": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 "
+                                        "--target-noise 0.2", "fp32"),
+    "margin1-lra3e-4-wd0.1-lrc3e-4": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 "
+                                      "--lr-critic 3e-4", "fp32"),
+    "margin1-lra3e-4-wd0.1-polyak0.98": ("--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 "
+                                         "--polyak 0.98", "fp32"),
 }
 MARKS = (100_000, 200_000, 300_000, 500_000, 1_000_000)
 
