@@ -420,6 +420,7 @@ def bc_decay(cfg: Config, env_steps: int) -> float:
 
 TARGET_NOISE_CLIP = 2.5          # --target-noise's eps is clipped to +-2.5 sigma: TD3's 0.5 for its sigma 0.2
 
+
 class Agent:
     def __init__(self, cfg: Config, dims: dict, r_min: float):
         self.init_inputs(cfg, dims, r_min)
