@@ -180,7 +180,12 @@ def play_test_episodes(envs: list, agent, dims: dict, n_episodes: int, rng: np.r
 def play(path: str, given: dict, target_policy: bool = False) -> dict:
     """Test a saved policy: its success rate and the median step at which successful episodes first
     met their goal (the "episode length to success" of Section VI's comparison with the demonstrator)."""
-    ckpt = checkpoint_for(path, given)
+    return play_checkpoint(checkpoint_for(path, given), path, given, target_policy)
+
+
+def play_checkpoint(ckpt: dict, path: str, given: dict, target_policy: bool = False) -> dict:
+    """play() on a checkpoint dict already loaded from path (results/stack_search/critic_ascent.py plays
+    one whose agent it has trained further)."""
     check_device(given.get("device", "cpu"))
     cfg = dataclasses.replace(Config(**ckpt["config"]), demos="none", device=given.get("device", "cpu"),
                               **{k: v for k, v in given.items() if k in ("test_episodes", "seed")})

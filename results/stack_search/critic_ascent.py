@@ -43,17 +43,10 @@ def ascend(path: str, rl_scale: float, steps: int, seed: int) -> oe.Agent:
 
 
 def play(path: str, agent: oe.Agent, n_episodes: int) -> dict:
-    """n_episodes test episodes of agent's actor on the env seeds of `oe.py --play CKPT --seed 999`."""
-    ckpt = cli.checkpoint_for(path, {})
-    cfg = dataclasses.replace(oe.Config(**ckpt["config"]), demos="none", seed=TEST_SEED, test_episodes=n_episodes)
-    run = oe.Run(cfg)
-    run.agent.load_state_dict(agent.state_dict())
-    episodes = cli.play_test_episodes(run.eval_envs, run.agent, run.dims, n_episodes, run.rng)
-    result = {"success": float(episodes["success"].mean())}
-    stack = run.eval_envs[0].unwrapped
-    if hasattr(stack, "blocks_at_target"):
-        result["blocks"] = stack.blocks_at_target(episodes["final_achieved_goal"], episodes["goal"]).mean(0)
-    return result
+    """n_episodes test episodes of agent's actor, as `oe.py --play CKPT --seed 999` plays the checkpoint's."""
+    ckpt = {**cli.checkpoint_for(path, {}), "agent": agent.state_dict()}
+    result = cli.play_checkpoint(ckpt, path, {"test_episodes": n_episodes, "seed": TEST_SEED})
+    return {"success": result["success"], "blocks": result.get("blocks_in_place", [])}
 
 
 def main(argv=None) -> int:
@@ -69,7 +62,7 @@ def main(argv=None) -> int:
     print("|---|---:|---:|---:|---|")
     for m in args.rl_scales:
         result = play(args.checkpoint, ascend(args.checkpoint, m, args.steps, args.seed), args.test_episodes)
-        blocks = " / ".join(f"{b:.2f}" for b in result.get("blocks", []))
+        blocks = " / ".join(f"{b:.2f}" for b in result["blocks"])
         print(f"| {os.path.basename(args.checkpoint)} | {m:g} lambda1 | {args.steps} | {result['success']:.3f} | "
               f"{blocks} |", flush=True)
     return 0
