@@ -31,16 +31,26 @@ if [ -n "$epochs" ] && [ -f "$dir/checkpoint.pt" ] && [ -f "$dir/progress.csv" ]
 fi
 cpuinfo() { sed -n "s/^$1[[:space:]]*: //p" /proc/cpuinfo | head -1; }
 machine="$(uname -n), $(nproc) cores, $(cpuinfo 'model name') (cpu family $(cpuinfo 'cpu family'), model $(cpuinfo model)), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')"
+# a resumed run's seed file keeps its first start and lists every resume (the machine line is this one's)
+history="started: $start"
+if [ -f "$dir/checkpoint.pt" ] && [ -f "$out/seed$seed.txt" ]; then
+  first=$(sed -n 's/^started: *//p' "$out/seed$seed.txt" | head -1)
+  history="started: ${first:-$start}"
+  earlier=$(sed -n '/^resumed: /p' "$out/seed$seed.txt")
+  [ -z "$earlier" ] || history="$history"$'\n'"$earlier"
+  history="$history"$'\n'"resumed: $start"
+fi
 seed_file() {  # the curve so far and how it was made; $1: the wall line
   [ -f "$dir/progress.csv" ] || return 0
   cp "$dir/progress.csv" "$out/seed$seed.csv.tmp" && mv "$out/seed$seed.csv.tmp" "$out/seed$seed.csv"
-  cat > "$out/seed$seed.txt" <<INFO
+  cat > "$out/seed$seed.txt.tmp" <<INFO
 command: $cmd
 commit:  $commit
 machine: $machine
-started: $start
+$history
 wall:    $1
 INFO
+  mv "$out/seed$seed.txt.tmp" "$out/seed$seed.txt"
 }
 # while it trains, the curve is copied every minute ($OE_COPY_EVERY seconds), so that a session that
 # ends mid-run still leaves the curve so far in results/ (marked IN FLIGHT) to commit

@@ -24,12 +24,13 @@ def project_commit(tmp_path):
     return repo
 
 
-def run_seeds(repo, tmp_path, *seeds, extra=()):
+def run_seeds(repo, tmp_path, *seeds, extra=(), epochs=1):
     """A queue of seeds, as the results folders' run.sh scripts start them: one run.sh call per seed."""
+    tiny = [str(epochs) if TINY[i - 1] == "--epochs" else a for i, a in enumerate(TINY)]
     env = {**os.environ, "OE_RUNS": str(tmp_path / "runs"), "OE_COPY_EVERY": "1",
            "OE_COMMIT": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, text=True,
                                        capture_output=True, check=True).stdout.strip()}
-    loop = 'for s in "$@"; do results/run.sh group variant "$s" ' + " ".join(TINY + list(extra)) + "; done"
+    loop = 'for s in "$@"; do results/run.sh group variant "$s" ' + " ".join(tiny + list(extra)) + "; done"
     return subprocess.run(["bash", "-euc", loop, "queue", *map(str, seeds)], cwd=repo, env=env,
                           capture_output=True, text=True, timeout=300)
 
@@ -60,3 +61,16 @@ def test_a_run_already_trained_that_far_is_left_alone_with_its_seed_file(tmp_pat
     again = run_seeds(repo, tmp_path, 0)                                   # as a resumed queue does
     assert again.returncode == 0 and "nothing to do" in again.stdout
     assert {f: (out / f).read_bytes() for f in before} == before           # start and wall time kept
+
+
+def test_a_resumed_run_keeps_its_first_start_and_lists_each_resume(tmp_path):
+    repo = project_commit(tmp_path)
+    assert run_seeds(repo, tmp_path, 0).returncode == 0
+    info = repo / "results" / "group" / "variant" / "seed0.txt"
+    started = [line for line in info.read_text().splitlines() if line.startswith("started: ")]
+    for epochs in (2, 3):                                                  # extended twice
+        assert run_seeds(repo, tmp_path, 0, epochs=epochs).returncode == 0
+    lines = info.read_text().splitlines()
+    assert [line for line in lines if line.startswith("started: ")] == started
+    assert sum(line.startswith("resumed: ") for line in lines) == 2
+    assert (repo / "results" / "group" / "variant" / "seed0.csv").read_text().count("\n") == 4
