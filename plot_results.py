@@ -6,6 +6,7 @@
     python plot_results.py results/scale --also results/pick_and_place/oe   # beside another folder's runs
 
     python plot_results.py results/stack2_confirm --target 0.8 --target-policy   # the target policies' curves too
+    python plot_results.py results/stack2_confirm --only margin1 bc-only --smooth 5 --name decay   # some, smoothed
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -69,22 +70,33 @@ def load(folder: str) -> dict:
     return dict(sorted(variants.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
 
 
-def plot(variants: dict, path: str, title: str, references: dict | None = None, target: float = TARGET):
-    """Median test success over seeds with a min-max band; references: label -> level, drawn as
-    dashed lines (for example a demonstrator's own success rate)."""
+def smoothed(success: np.ndarray, window: int) -> np.ndarray:
+    """The mean of each `window` consecutive evaluations, placed at the last of them (as the tables'
+    WINDOW-eval means); the first window - 1 points average what there is so far."""
+    c = np.cumsum(np.insert(np.asarray(success, float), 0, 0.0))
+    i = np.arange(1, len(success) + 1)
+    return (c[i] - c[np.maximum(i - window, 0)]) / np.minimum(i, window)
+
+
+def plot(variants: dict, path: str, title: str, references: dict | None = None, target: float = TARGET,
+         smooth: int = 1):
+    """Median test success over seeds with a min-max band, each seed's curve first averaged over `smooth`
+    consecutive evaluations; references: label -> level, drawn as dashed lines (for example a
+    demonstrator's own success rate)."""
     from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
     fig = Figure(figsize=(7, 4.5))
     ax = fig.subplots()
     for name, runs in variants.items():
         n = min(len(r["env_steps"]) for r in runs.values())
         steps = next(iter(runs.values()))["env_steps"][:n]
-        s = np.stack([r["test_success"][:n] for r in runs.values()])
+        s = np.stack([smoothed(r["test_success"][:n], smooth) for r in runs.values()])
         line, = ax.plot(steps, np.median(s, 0), label=f"{name} (median of {len(runs)})")
         ax.fill_between(steps, s.min(0), s.max(0), color=line.get_color(), alpha=0.15)
     ax.axhline(target, color="grey", lw=0.8, ls=":")
     for label, level in (references or {}).items():
         ax.axhline(level, color="black", lw=1.0, ls="--", label=label)
-    ax.set(xlabel="environment steps", ylabel="test success rate", ylim=(-0.02, 1.02), title=title)
+    ylabel = "test success rate" + (f" ({smooth}-evaluation mean)" if smooth > 1 else "")
+    ax.set(xlabel="environment steps", ylabel=ylabel, ylim=(-0.02, 1.02), title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()
@@ -206,7 +218,10 @@ def main(argv=None) -> int:
     import argparse
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folder", nargs="?", default="results/pick_and_place")
-    p.add_argument("--only", default="", help="only the variants whose name starts with this")
+    p.add_argument("--only", nargs="+", default=[""], metavar="PREFIX",
+                   help="only the variants whose name starts with one of these")
+    p.add_argument("--smooth", type=int, default=1, metavar="N",
+                   help="plot each seed's mean of N consecutive evaluations (the tables use 5)")
     p.add_argument("--name", default="", help="write <name>.png and <name>.md instead of success.png and summary.md")
     p.add_argument("--also", action="append", default=[], metavar="FOLDER/VARIANT",
                    help="add the runs of another folder's variant to the plot and table (repeatable)")
@@ -235,7 +250,10 @@ def main(argv=None) -> int:
             print(f"error: --reference wants LABEL=LEVEL with a number, got {ref!r}", file=sys.stderr)
             return 2
         references[label] = value
-    variants = {k: v for k, v in load(args.folder).items() if k.startswith(args.only)}
+    if args.smooth < 1:
+        print(f"error: --smooth is a number of evaluations >= 1, got {args.smooth}", file=sys.stderr)
+        return 2
+    variants = {k: v for k, v in load(args.folder).items() if k.startswith(tuple(args.only))}
     for extra in args.also:
         group, name = os.path.split(os.path.normpath(extra))
         runs = load(group).get(name)
@@ -259,8 +277,8 @@ def main(argv=None) -> int:
         print(text)
         return 0
     png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
-    plot(variants, os.path.join(args.folder, png), args.only or os.path.basename(os.path.normpath(args.folder)),
-         references, args.target)
+    plot(variants, os.path.join(args.folder, png), " ".join(args.only).strip()
+         or os.path.basename(os.path.normpath(args.folder)), references, args.target, args.smooth)
     missing = [v for v in (args.compare or ()) if v not in variants]
     if missing:
         print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)

@@ -110,3 +110,14 @@ def test_a_window_mean_averages_the_evaluations_ending_at_a_mark_and_only_once_t
     assert plot_results.window_mean(rows, "test_success", 4000) is None          # fewer than 5 evaluations
     assert plot_results.window_mean(rows, "test_success", 7000) is None          # not there yet
     assert plot_results.window_mean(rows, "test_success_target", 6000) is None   # not logged
+
+
+def test_smoothing_averages_each_seeds_last_evaluations_and_must_be_at_least_one(tmp_path):
+    assert np.allclose(plot_results.smoothed([0, 1, 1, 0, 1], 2), [0, 0.5, 1, 0.5, 0.5])
+    assert np.allclose(plot_results.smoothed([0.2, 0.4], 1), [0.2, 0.4])
+    for variant in ("keep-a", "keep-b", "drop"):
+        write_rising_run(tmp_path / variant)
+    assert plot_results.main([str(tmp_path), "--only", "keep-a", "keep-b", "--smooth", "5"]) == 0
+    table = (tmp_path / "summary.md").read_text()
+    assert "keep-a" in table and "keep-b" in table and "drop" not in table
+    assert plot_results.main([str(tmp_path), "--smooth", "0"]) == 2
