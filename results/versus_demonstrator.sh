@@ -3,10 +3,14 @@
 # success rate and median steps to first success, each policy on 200 test episodes (`oe.py --play`),
 # the demonstrator on its own demo file (`demos.py --describe`; same env, same reset distribution).
 # Usage: results/versus_demonstrator.sh GROUP ENV DEMO_FILE   -> results/GROUP/versus_demonstrator.md
-# (needs the runs' checkpoints in runs/GROUP/, which are not committed)
+# (needs the runs' checkpoints in $OE_RUNS/GROUP/, default runs/GROUP/, which are not committed).
+# OE_PLAY_SEED=999 plays env seeds no run trained on (the campaign's plays; the groups made before it
+# used the default); OE_PLAY_TARGET=1 plays each run's target (Polyak-averaged) policy instead.
 set -eu
 group=$1 env=$2 demos=$3
-out=results/$group/versus_demonstrator.md
+runs=${OE_RUNS:-runs}
+play_flags="${OE_PLAY_SEED:+--seed $OE_PLAY_SEED} ${OE_PLAY_TARGET:+--target-policy}"
+out=results/$group/versus_demonstrator${OE_PLAY_TARGET:+_target}.md
 # From cli.success_text's sentence only: --play on FetchStack prints a second line (blocks in place).
 median_steps() { sed -nE 's/.*steps to success ([0-9.]+|none).*/\1/p'; }
 {
@@ -14,10 +18,10 @@ median_steps() { sed -nE 's/.*steps to success ([0-9.]+|none).*/\1/p'; }
   echo "|---|---:|---:|"
   d=$(python demos.py --env "$env" --describe "$demos" 2>/dev/null)
   echo "| demonstrator ($(basename "$demos")) | $(echo "$d" | sed -nE 's/.*success ([0-9.]+) over ([0-9]+) episodes.*/\1 (its \2 episodes)/p') | $(echo "$d" | median_steps) |"
-  for dir in runs/$group/*/; do
+  for dir in "$runs"/$group/*/; do
     [ -f "$dir/checkpoint.pt" ] || continue
-    p=$(python oe.py --play "$dir" --test-episodes 200 2>/dev/null)
-    echo "| $(basename "$dir") | $(echo "$p" | sed -nE 's/.*success ([0-9.]+) over.*/\1/p') | $(echo "$p" | median_steps) |"
+    p=$(python oe.py --play "$dir" --test-episodes 200 $play_flags 2>/dev/null)
+    echo "| $(basename "$dir")${OE_PLAY_TARGET:+, target policy} | $(echo "$p" | sed -nE 's/.*success ([0-9.]+) over.*/\1/p') | $(echo "$p" | median_steps) |"
   done
 } > "$out"
 cat "$out"
