@@ -7,7 +7,7 @@ import shutil
 import subprocess
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = ["--env", "BitFlip", "--n-bits", "4", "--epochs", "1", "--cycles", "2", "--optim-steps", "2",
+TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "2",
         "--hidden", "16", "--layers", "1", "--test-episodes", "2", "--demos", "none"]
 
 
@@ -26,11 +26,11 @@ def project_commit(tmp_path):
 
 def run_seeds(repo, tmp_path, *seeds, extra=(), epochs=1):
     """A queue of seeds, as the results folders' run.sh scripts start them: one run.sh call per seed."""
-    tiny = [str(epochs) if TINY[i - 1] == "--epochs" else a for i, a in enumerate(TINY)]
     env = {**os.environ, "OE_RUNS": str(tmp_path / "runs"), "OE_COPY_EVERY": "1",
            "OE_COMMIT": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, text=True,
                                        capture_output=True, check=True).stdout.strip()}
-    loop = 'for s in "$@"; do results/run.sh group variant "$s" ' + " ".join(tiny + list(extra)) + "; done"
+    flags = " ".join(TINY + ["--epochs", str(epochs), *extra])
+    loop = 'for s in "$@"; do results/run.sh group variant "$s" ' + flags + "; done"
     return subprocess.run(["bash", "-euc", loop, "queue", *map(str, seeds)], cwd=repo, env=env,
                           capture_output=True, text=True, timeout=300)
 
