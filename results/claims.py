@@ -14,6 +14,8 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 import plot_results  # noqa: E402
 
+TARGET_POLICY = " (target policy)"  # a spec ending so reads the target (Polyak-averaged) actor's curves
+
 # (claim, task, folder A/variant, folder B/variant or a fixed level with its label, the detail's link)
 ROWS = [
     ("1. speed-up over RL", "FetchPickAndPlace, 100k steps", "pick_and_place/oe", "pick_and_place/her",
@@ -24,6 +26,11 @@ ROWS = [
     ("2. beats BC alone", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/bc-only",
      "results/README.md#imperfect-demonstrations"),
     ("2. beats BC alone", "FetchStack2, perfect demos", "stack2/oe", "stack2/bc-only", "results/README.md#stacking"),
+    ("2. beats BC alone", "FetchStack2, perfect demos, 1M steps, margin 1 + lr 3e-4 + decay (beyond the paper)",
+     "stack2_confirm/margin1-lra3e-4-wd0.1", "stack2_confirm/bc-only-lra3e-4-wd0.1", "results/stack2_confirm/README.md"),
+    ("2. beats BC alone", "FetchStack2, the same, target policies",
+     "stack2_confirm/margin1-lra3e-4-wd0.1" + TARGET_POLICY, "stack2_confirm/bc-only-lra3e-4-wd0.1" + TARGET_POLICY,
+     "results/stack2_confirm/README.md"),
     ("3. beats the demonstrator", "FetchPickAndPlace, imperfect demos", "imperfect/oe", ("demonstrator", 0.44),
      "results/README.md#imperfect-demonstrations"),
     ("3. (the Q-filter's part)", "FetchPickAndPlace, imperfect demos", "imperfect/no-qfilter", ("demonstrator", 0.44),
@@ -46,8 +53,11 @@ SPEED_TARGET = 0.5
 
 
 def runs(spec: str) -> dict:
-    folder, variant = spec.split("/")
-    return plot_results.load(os.path.join(HERE, folder))[variant]
+    folder, variant = spec.removesuffix(TARGET_POLICY).split("/")
+    variants = plot_results.load(os.path.join(HERE, folder))
+    if spec.endswith(TARGET_POLICY):
+        return plot_results.with_target_policies(variants)[f"{variant}, target policy"]
+    return variants[variant]
 
 
 def row(claim, task, a, b, link) -> str:

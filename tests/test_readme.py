@@ -46,6 +46,17 @@ def test_the_results_table_is_the_one_results_claims_py_makes_from_the_committed
     assert table == claims.table(), "refresh the README's results table: python results/claims.py"
 
 
+def test_a_claims_spec_ending_target_policy_reads_the_target_policys_curves():
+    sys.path.insert(0, os.path.join(ROOT, "results"))
+    import claims
+    spec = "stack2_confirm/margin1-lra3e-4-wd0.1"
+    actor, target = claims.runs(spec), claims.runs(spec + claims.TARGET_POLICY)
+    assert actor.keys() == target.keys()
+    for seed in actor:
+        assert (target[seed]["test_success"] == actor[seed]["test_success_target"]).all()
+        assert not (target[seed]["test_success"] == actor[seed]["test_success"]).all()
+
+
 def test_every_relative_link_of_the_readme_and_its_pages_names_a_file_that_exists():
     broken = []
     for page in ("README.md", "docs/usage.md", "docs/speed.md", "docs/fetch_stack.md", "results/README.md"):
