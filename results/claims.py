@@ -52,12 +52,20 @@ ROWS = [
 SPEED_TARGET = 0.5
 
 
+def in_flight(folder: str, variant: str, seed: str) -> bool:
+    """Whether the seed's run was still training when its curve was committed (results/run.sh's seed file)."""
+    info = os.path.join(HERE, folder, variant, f"seed{seed}.txt")
+    return os.path.exists(info) and "IN FLIGHT" in open(info).read()
+
+
 def runs(spec: str) -> dict:
+    """The finished seeds of "folder/variant" (a claim compares final success; runs in flight are left out)."""
     folder, variant = spec.removesuffix(TARGET_POLICY).split("/")
-    variants = plot_results.load(os.path.join(HERE, folder))
+    seeds = {seed: r for seed, r in plot_results.load(os.path.join(HERE, folder))[variant].items()
+             if not in_flight(folder, variant, seed)}
     if spec.endswith(TARGET_POLICY):
-        return plot_results.with_target_policies(variants)[f"{variant}, target policy"]
-    return variants[variant]
+        return plot_results.with_target_policies({variant: seeds})[f"{variant}, target policy"]
+    return seeds
 
 
 def row(claim, task, a, b, link) -> str:
