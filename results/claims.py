@@ -5,6 +5,8 @@ mean over seeds and its 95% stratified bootstrap interval (plot_results.bootstra
     python results/claims.py            # prints the markdown table that the README's Results holds
 
 "A beats B" holds where the interval lies above 0. With 2-3 seeds an interval is wide, and says so.
+Only finished runs count (a seed file that says IN FLIGHT leaves its seed out); a variant named with the
+suffix " (target policy)" is compared by its target (Polyak-averaged) actor's curves.
 """
 import os
 import sys
@@ -55,7 +57,10 @@ SPEED_TARGET = 0.5
 def in_flight(folder: str, variant: str, seed: str) -> bool:
     """Whether the seed's run was still training when its curve was committed (results/run.sh's seed file)."""
     info = os.path.join(HERE, folder, variant, f"seed{seed}.txt")
-    return os.path.exists(info) and "IN FLIGHT" in open(info).read()
+    if not os.path.exists(info):
+        return False
+    with open(info) as f:
+        return "IN FLIGHT" in f.read()
 
 
 def runs(spec: str) -> dict:
