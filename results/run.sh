@@ -36,9 +36,18 @@ history="started: $start"
 if [ -f "$dir/checkpoint.pt" ] && [ -f "$out/seed$seed.txt" ]; then
   first=$(sed -n 's/^started: *//p' "$out/seed$seed.txt" | head -1)
   history="started: ${first:-$start}"
-  earlier=$(sed -n '/^resumed: /p' "$out/seed$seed.txt")
+  earlier=$(sed -n '/^\(lost\|resumed\): /p' "$out/seed$seed.txt")
   [ -z "$earlier" ] || history="$history"$'\n'"$earlier"
   history="$history"$'\n'"resumed: $start"
+elif [ -f "$out/seed$seed.txt" ] && grep -q '^wall: *IN FLIGHT' "$out/seed$seed.txt"; then
+  # a run that was in flight and whose checkpoint is gone (a machine lost between sessions) trains again
+  # from the start; its seed file says so, with how far the lost one had come
+  lost_start=$(sed -n 's/^started: *//p' "$out/seed$seed.txt" | head -1)
+  lost_commit=$(sed -n 's/^commit: *//p' "$out/seed$seed.txt" | head -1)
+  lost_steps=$(tail -n 1 "$out/seed$seed.csv" 2>/dev/null | cut -d, -f2)
+  earlier=$(sed -n '/^lost: /p' "$out/seed$seed.txt")
+  [ -z "$earlier" ] || history="$history"$'\n'"$earlier"
+  history="$history"$'\n'"lost:    the run started $lost_start (commit $lost_commit) lost its checkpoint at ${lost_steps:-?} env steps; trained again from the start"
 fi
 seed_file() {  # the curve so far and how it was made; $1: the wall line
   [ -f "$dir/progress.csv" ] || return 0

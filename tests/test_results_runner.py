@@ -74,3 +74,24 @@ def test_a_resumed_run_keeps_its_first_start_and_lists_each_resume(tmp_path):
     assert [line for line in lines if line.startswith("started: ")] == started
     assert sum(line.startswith("resumed: ") for line in lines) == 2
     assert (repo / "results" / "group" / "variant" / "seed0.csv").read_text().count("\n") == 4
+
+
+def test_a_run_whose_checkpoint_was_lost_in_flight_trains_again_and_says_so(tmp_path):
+    repo = project_commit(tmp_path)
+    assert run_seeds(repo, tmp_path, 0).returncode == 0
+    out = repo / "results" / "group" / "variant"
+    info = out / "seed0.txt"
+    # as a session that ended mid-run leaves it: the seed file IN FLIGHT, then the machine and its runs gone
+    in_flight = [line if not line.startswith("wall:") else "wall:    IN FLIGHT since then, 60 s so far"
+                 for line in info.read_text().splitlines()]
+    info.write_text("\n".join(in_flight) + "\n")
+    steps = (out / "seed0.csv").read_text().splitlines()[-1].split(",")[1]
+    shutil.rmtree(tmp_path / "runs")
+    assert run_seeds(repo, tmp_path, 0, epochs=2).returncode == 0
+    lines = info.read_text().splitlines()
+    lost = [line for line in lines if line.startswith("lost: ")]
+    assert len(lost) == 1 and f"lost its checkpoint at {steps} env steps" in lost[0]
+    assert not any("IN FLIGHT" in line for line in lines)
+    assert (out / "seed0.csv").read_text().count("\n") == 3                # trained again from the start
+    assert run_seeds(repo, tmp_path, 0, epochs=3).returncode == 0          # a later resume keeps the record
+    assert [line for line in info.read_text().splitlines() if line.startswith("lost: ")] == lost
