@@ -3,7 +3,8 @@
 # Trains in $OE_RUNS/GROUP/VARIANT-sSEED (default OE_RUNS: ./runs; resuming its checkpoint if there is
 # one; point OE_RUNS at a folder that outlives the checkout, e.g. ~/oe-runs), then copies the
 # curve to results/GROUP/VARIANT/seedSEED.csv and writes beside it seedSEED.txt: the command, the
-# commit, the machine and the wall time. The code runs from a snapshot of commit $OE_COMMIT
+# commit, the machine and the wall time (and a lost: line for each earlier try whose checkpoint went
+# missing in flight). The code runs from a snapshot of commit $OE_COMMIT
 # (default: HEAD), so that edits made while a queue of runs is going cannot change waiting runs.
 # $LAUNCH starts oe.py (default: python); for data-parallel workers, for example
 #   LAUNCH="python -m torch.distributed.run --standalone --nproc_per_node=2"
