@@ -34,8 +34,9 @@ cpuinfo() { sed -n "s/^$1[[:space:]]*: //p" /proc/cpuinfo | head -1; }
 machine="$(uname -n), $(nproc) cores, $(cpuinfo 'model name') (cpu family $(cpuinfo 'cpu family'), model $(cpuinfo model)), python $(python -c 'import platform; print(platform.python_version())'), torch threads 1, native bf16 matmuls: $(cd "$snap" && python -c 'import hardware; print(hardware.native_bf16_matmuls())')"
 # a resumed run's seed file keeps its first start and lists every resume (the machine line is this one's)
 history="started: $start"
+recorded() { sed -n "s/^$1: *//p" "$out/seed$seed.txt" | head -1; }   # a field of the existing seed file
 if [ -f "$dir/checkpoint.pt" ] && [ -f "$out/seed$seed.txt" ]; then
-  first=$(sed -n 's/^started: *//p' "$out/seed$seed.txt" | head -1)
+  first=$(recorded started)
   history="started: ${first:-$start}"
   earlier=$(sed -n '/^\(lost\|resumed\): /p' "$out/seed$seed.txt")
   [ -z "$earlier" ] || history="$history"$'\n'"$earlier"
@@ -43,12 +44,10 @@ if [ -f "$dir/checkpoint.pt" ] && [ -f "$out/seed$seed.txt" ]; then
 elif [ -f "$out/seed$seed.txt" ] && grep -q '^wall: *IN FLIGHT' "$out/seed$seed.txt"; then
   # a run that was in flight and whose checkpoint is gone (a machine lost between sessions) trains again
   # from the start; its seed file says so, with how far the lost one had come
-  lost_start=$(sed -n 's/^started: *//p' "$out/seed$seed.txt" | head -1)
-  lost_commit=$(sed -n 's/^commit: *//p' "$out/seed$seed.txt" | head -1)
   lost_steps=$(tail -n 1 "$out/seed$seed.csv" 2>/dev/null | cut -d, -f2)
   earlier=$(sed -n '/^lost: /p' "$out/seed$seed.txt")
   [ -z "$earlier" ] || history="$history"$'\n'"$earlier"
-  history="$history"$'\n'"lost:    the run started $lost_start (commit $lost_commit) lost its checkpoint at ${lost_steps:-?} env steps; trained again from the start"
+  history="$history"$'\n'"lost:    the run started $(recorded started) (commit $(recorded commit)) lost its checkpoint at ${lost_steps:-?} env steps; trained again from the start"
 fi
 seed_file() {  # the curve so far and how it was made; $1: the wall line
   [ -f "$dir/progress.csv" ] || return 0
