@@ -199,8 +199,15 @@ class ImperfectDemonstrator:
 
 
 def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
-           imperfect: Imperfections | None = None) -> tuple[dict, dict]:
-    """Run the demonstrator until `episodes` successful episodes (all attempts if keep_failures)."""
+           imperfect: Imperfections | None = None, perturb: float = 0.0) -> tuple[dict, dict]:
+    """Run the demonstrator until `episodes` successful episodes (all attempts if keep_failures).
+
+    perturb > 0 records as DART does (Laskey et al. 2017, beyond the paper): the arm executes the
+    demonstrator's action plus Gaussian noise of that std, the file keeps the demonstrator's own action
+    as the label. The episodes then visit the states just off the demonstrator's path and show how it
+    corrects from them, the variety that human (VR) demonstrations have and scripted ones lack; the
+    Imperfections instead change the labels themselves. The price: the critic learns from demo
+    transitions whose recorded action is off the executed one by that noise."""
     imperfect = imperfect or Imperfections()
     if gid not in DEMONSTRATORS:
         raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
@@ -225,6 +232,8 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
             action = policy(obs)
             ep["desired_goal"].append(obs["desired_goal"])
             ep["actions"].append(action)
+            if perturb > 0:
+                action = np.clip(action + rng.normal(0.0, perturb, action.shape), -1.0, 1.0).astype(np.float32)
             obs, _, _, _, info = env.step(action)
         attempts += 1
         success = bool(info["is_success"])
@@ -238,6 +247,7 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
               for k, v in rows.items()}
     meta = {"env_id": gid, "horizon": T, "demonstrator": DEMONSTRATORS[gid].__name__, "seed": seed,
             "attempts": attempts, "kept_failures": keep_failures, "imperfections": dataclasses.asdict(imperfect),
+            "perturb": perturb,
             "demonstrator_success_rate": successes / attempts, "versions": _versions()}
     return arrays, meta
 
@@ -328,6 +338,8 @@ def main(argv=None) -> int:
     p.add_argument("--detour", type=float, default=imp.detour, help="first fly to a random point this far (m)")
     p.add_argument("--success-rate", type=float, default=imp.success_rate,
                    help="give up in a fraction 1 - this of the episodes; failures are kept")
+    p.add_argument("--perturb", type=float, default=0.0, help="DART (beyond the paper): execute the demonstrator's "
+                   "action plus Gaussian noise of this std, record its own action")
     p.add_argument("--keep-failures", action="store_true", help="keep failed episodes too")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the first episode's reset")
     p.add_argument("--out", help="the .npz file to write (never overwritten)")
@@ -377,11 +389,11 @@ def main(argv=None) -> int:
         raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
     if args.out:
         oe.check_writable(args.out, "demo file")          # before minutes of recording
-    if args.noise < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
-        raise oe.UsageError("--noise and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
+    if args.noise < 0 or args.perturb < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
+        raise oe.UsageError("--noise, --perturb and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
     imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
     arrays, meta = record(gid, args.episodes, args.seed, keep_failures=args.keep_failures or args.success_rate < 1,
-                          imperfect=imperfect)
+                          imperfect=imperfect, perturb=args.perturb)
     written = []
     if args.out:
         save(args.out, arrays, meta)

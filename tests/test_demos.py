@@ -327,6 +327,17 @@ def test_noisy_slow_and_roundabout_demonstrations_differ_from_the_clean_ones():
     assert np.abs(slow["actions"][..., :3]).max() <= 0.5 + 1e-6
 
 
+def test_perturbed_recording_executes_noisy_actions_but_labels_each_state_with_the_demonstrators_own():
+    clean, _ = demos.record(PICK, 2, seed=5)
+    dart, meta = demos.record(PICK, 2, seed=5, perturb=0.1)
+    assert meta["perturb"] == 0.1 and not np.allclose(dart["obs"], clean["obs"])      # the arm went elsewhere
+    for e in range(2):
+        for t in range(len(dart["actions"][e])):
+            obs = {"observation": dart["obs"][e, t], "achieved_goal": dart["achieved_goal"][e, t],
+                   "desired_goal": dart["desired_goal"][e, t]}
+            np.testing.assert_allclose(dart["actions"][e, t], demos.pick_and_place_policy(obs), atol=1e-6)
+
+
 def test_the_q_filter_margin_keeps_a_demo_action_unless_the_policy_wins_by_more_than_k_rms_bellman_errors(
         monkeypatch):
     """Beyond the paper (--qfilter-margin k): mask = Q(s, a_D) + k sigma_D > Q(s, pi(s)), sigma_D the RMS
