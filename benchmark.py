@@ -176,7 +176,7 @@ def demo_mechanism_cost(run: oe.Run, seconds: float) -> list[tuple[str, float]]:
     Q-filter, BC loss) and without them (all rows from R, no BC), on equal networks."""
     cfg = run.cfg
     plain_cfg = dataclasses.replace(cfg, bc=False, qfilter=False)
-    plain = oe.Agent(plain_cfg, run.dims, oe.min_reward(run.envs[0]))
+    plain = oe.Agent(plain_cfg, run.dims, oe.min_reward(run.envs[0]), run.agent.ag_in_o)
     plain.load_state_dict(run.agent.state_dict())
 
     def with_demos():
@@ -248,7 +248,7 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
         ms = {}
         for precision in PRECISIONS:
             cfg = dataclasses.replace(run.cfg, batch_size=batch_size, precision=precision)
-            agent = oe.Agent(cfg, run.dims, oe.min_reward(run.envs[0]))
+            agent = oe.Agent(cfg, run.dims, oe.min_reward(run.envs[0]), run.agent.ag_in_o)
             agent.load_state_dict(run.agent.state_dict())
             batch = oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, run.rng)
             ms[f"oe {precision}"] = 1000 / rate(lambda a=agent, b=batch: a.update(b), 5, seconds)

@@ -7,6 +7,7 @@ import contextlib
 import io
 
 import gymnasium as gym
+import numpy as np
 
 from errors import UsageError
 
@@ -61,6 +62,18 @@ def min_reward(env: gym.Env) -> float:
     """r_min, the most negative reward of one step: FetchStack says it (-N with its step reward);
     every other env here has sparse rewards in {-1, 0}."""
     return float(getattr(env.unwrapped, "min_reward", SPARSE_MIN_REWARD))
+
+
+def achieved_goal_in_observation(env: gym.Env) -> slice:
+    """Where the observation holds the achieved goal (the objects' positions in the Fetch tasks, the
+    gripper's in FetchReach, every bit in BitFlip; --goal-relative reads it there): the first run of o
+    equal to ag on a reset. The env is reset, so pass one that nothing else steps."""
+    obs, _ = env.reset(seed=0)
+    o, ag = obs["observation"], obs["achieved_goal"]
+    for start in range(len(o) - len(ag) + 1):
+        if np.array_equal(o[start:start + len(ag)], ag):
+            return slice(start, start + len(ag))
+    raise UsageError(f"--goal-relative: the observation of {env.spec.id} does not hold its achieved goal")
 
 
 def env_dims(env: gym.Env) -> dict:

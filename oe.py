@@ -50,7 +50,7 @@ import demo_file
 from demo_file import get_sim_state, set_sim_state, sim_state_shapes  # noqa: F401  (the simulator states of IV-D)
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
 from envs import (  # noqa: F401  (section 2, the environments; the scripts and tests use them as oe.*)
-    SPARSE_MIN_REWARD, env_dims, env_id, make_env, min_reward)
+    SPARSE_MIN_REWARD, achieved_goal_in_observation, env_dims, env_id, make_env, min_reward)
 from errors import TrainingFault, UsageError  # noqa: F401  (the one-line errors; cli.py and the tests use oe.*)
 from hardware import native_bf16_matmuls
 from runlog import (  # noqa: F401  (the run's files; cli.py, demos.py and the tests use them as oe.*)
@@ -97,6 +97,8 @@ class Config:
     clip_obs: float = F(200.0, "raw observations and goals are clipped to +-this (HER: 200)")
     norm_clip: float = F(5.0, "normalised inputs are clipped to +-this (HER: 5)")
     norm_eps: float = F(0.01, "lower bound of the normaliser's std (HER: 0.01)")
+    goal_relative: bool = F(False, "beyond the paper: the networks also see g - achieved goal (read from o), "
+                            "where each object still has to go")
     # HER
     her: bool = F(True, "relabel goals with Hindsight Experience Replay")
     her_strategy: str = F("final", "final (the paper's: the episode's last achieved goal) or future")
@@ -422,9 +424,9 @@ TARGET_NOISE_CLIP = 2.5          # --target-noise's eps is clipped to +-2.5 sigm
 
 
 class Agent:
-    def __init__(self, cfg: Config, dims: dict, r_min: float):
-        self.init_inputs(cfg, dims, r_min)
-        n_in, device = dims["o"] + dims["g"], self.device
+    def __init__(self, cfg: Config, dims: dict, r_min: float, ag_in_o: slice | None = None):
+        self.init_inputs(cfg, dims, r_min, ag_in_o)
+        n_in, device = self.n_inputs(dims), self.device
         self.actor = Actor(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
         self.critic = Critic(n_in, dims["u"], cfg.hidden, cfg.layers).to(device)
         self.actor_targ, self.critic_targ = (copy.deepcopy(n).requires_grad_(False) for n in (self.actor, self.critic))
@@ -435,9 +437,13 @@ class Agent:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
 
-    def init_inputs(self, cfg: Config, dims: dict, r_min: float):
-        """What every agent has: its config and device, the return clip and the normalisers of o and g."""
+    def init_inputs(self, cfg: Config, dims: dict, r_min: float, ag_in_o: slice | None = None):
+        """What every agent has: its config and device, the return clip and the normalisers of o and g;
+        with cfg.goal_relative, ag_in_o: where o holds the achieved goal (envs.achieved_goal_in_observation)."""
+        if cfg.goal_relative and ag_in_o is None:
+            raise UsageError("--goal-relative needs to know where the observation holds the achieved goal")
         self.cfg, self.device = cfg, cfg.torch_device
+        self.ag_in_o = ag_in_o if cfg.goal_relative else None
         # every true return lies in [r_min/(1-gamma), 0], so the critic's targets are clipped to it
         self.clip_return = -r_min / (1.0 - cfg.gamma)
         self.o_norm = Normalizer(dims["o"], cfg.norm_eps, cfg.norm_clip, self.device)
@@ -470,12 +476,21 @@ class Agent:
     def tensor(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device)
 
+    def n_inputs(self, dims: dict) -> int:
+        return dims["o"] + dims["g"] * (2 if self.ag_in_o is not None else 1)
+
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
-        """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised."""
+        """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised. With --goal-relative (beyond
+        the paper) also g - ag in the goal normaliser's units, ag the achieved goal inside o: the
+        demonstrator's moves depend on where each block is from its target, and with 100 demos' layouts
+        an MLP learns that difference from absolute positions only where the demos went."""
         c = self.cfg.clip_obs
         o = torch.as_tensor(np.clip(o, -c, c), dtype=torch.float32, device=self.device)
         g = torch.as_tensor(np.clip(g, -c, c), dtype=torch.float32, device=self.device)
-        return torch.cat([self.o_norm(o), self.g_norm(g)], dim=-1)
+        x = [self.o_norm(o), self.g_norm(g)]
+        if self.ag_in_o is not None:
+            x.append(x[1] - self.g_norm(o[:, self.ag_in_o]))
+        return torch.cat(x, dim=-1)
 
     def update_normalizer(self, transitions: dict):
         c = self.cfg.clip_obs
@@ -486,7 +501,11 @@ class Agent:
         """The acting network's output (before the actor's tanh) for a few envs, in numpy on views of its
         parameters: at such batches torch's per-operation dispatch costs more than the arithmetic."""
         c = self.cfg.clip_obs
-        x = np.concatenate([self.o_norm.numpy(np.clip(o, -c, c)), self.g_norm.numpy(np.clip(g, -c, c))], axis=-1)
+        o, g = np.clip(o, -c, c), np.clip(g, -c, c)
+        x = [self.o_norm.numpy(o), self.g_norm.numpy(g)]
+        if self.ag_in_o is not None:                 # as Agent.inputs
+            x.append(x[1] - self.g_norm.numpy(o[:, self.ag_in_o]))
+        x = np.concatenate(x, axis=-1)
         for w_t, b in self._acting_layers[:-1]:
             x = np.maximum(x @ w_t + b, 0.0)
         w_t, b = self._acting_layers[-1]
@@ -613,9 +632,9 @@ class DQNAgent(Agent):
     NETWORKS = ("q", "q_targ")
     OPTIMISERS = ("q_opt",)
 
-    def __init__(self, cfg: Config, dims: dict, r_min: float):
-        self.init_inputs(cfg, dims, r_min)
-        self.q = mlp(dims["o"] + dims["g"], dims["n_actions"], cfg.hidden, cfg.layers).to(self.device)
+    def __init__(self, cfg: Config, dims: dict, r_min: float, ag_in_o: slice | None = None):
+        self.init_inputs(cfg, dims, r_min, ag_in_o)
+        self.q = mlp(self.n_inputs(dims), dims["n_actions"], cfg.hidden, cfg.layers).to(self.device)
         self.q_targ = copy.deepcopy(self.q).requires_grad_(False)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr_critic, fused=True)
         self.refresh_acting_weights()
@@ -648,9 +667,9 @@ class DQNAgent(Agent):
         return {"critic_loss": l_q.item(), "q_pi": q.mean().item()}
 
 
-def make_agent(cfg: Config, dims: dict, r_min: float) -> Agent:
+def make_agent(cfg: Config, dims: dict, r_min: float, ag_in_o: slice | None = None) -> Agent:
     """DDPG for continuous actions, DQN for discrete ones: chosen by the env's action space."""
-    return (DQNAgent if "n_actions" in dims else Agent)(cfg, dims, r_min)
+    return (DQNAgent if "n_actions" in dims else Agent)(cfg, dims, r_min, ag_in_o)
 
 
 # == 9. Rollouts, resets to demonstration states (Section IV-D), evaluation ========================
@@ -729,7 +748,8 @@ class Run:
             env.reset(seed=first_env_seed + cfg.num_envs + i)
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
-        self.agent = make_agent(cfg, self.dims, min_reward(self.envs[0]))
+        ag_in_o = achieved_goal_in_observation(make_env(cfg)) if cfg.goal_relative else None   # a fresh env:
+        self.agent = make_agent(cfg, self.dims, min_reward(self.envs[0]), ag_in_o)      # the run's stay unstepped
         broadcast_parameters(*(getattr(self.agent, name) for name in self.agent.NETWORKS))
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None

@@ -4,6 +4,7 @@ import dataclasses
 import os
 
 import numpy as np
+import pytest
 import torch
 
 import cli
@@ -150,3 +151,35 @@ def test_target_noise_smooths_the_target_action_within_its_clip_and_zero_keeps_t
     assert noisy.min() >= 0.9 - 2.5 * 0.2 - 1e-5 and noisy.max() <= 1.0 + 1e-5     # eps clipped, then the action
     at_bound = (noisy > 1.0 - 1e-5).float().mean().item()
     assert abs(at_bound - 0.3085) < 0.02                                           # P(eps > 0.1) = P(z > 0.5)
+
+
+def test_the_achieved_goal_is_found_where_each_env_keeps_it_in_the_observation():
+    for name, where in (("BitFlip", slice(0, 10)), ("FetchReach", slice(0, 3)), ("FetchPickAndPlace", slice(3, 6)),
+                        ("FetchStack3", slice(3, 12))):
+        env = oe.make_env(oe.Config(env=name, demos="none"))
+        assert oe.achieved_goal_in_observation(env) == where
+        obs, _ = env.reset(seed=1)
+        for _ in range(5):                          # it stays there as the env moves
+            obs, *_ = env.step(env.action_space.sample())
+        np.testing.assert_array_equal(obs["observation"][where], obs["achieved_goal"])
+
+
+def test_goal_relative_inputs_add_g_minus_the_achieved_goal_and_acting_computes_the_same_function():
+    """Beyond the paper (--goal-relative): the networks' input is [o, g, g - ag] normalised, ag = o[ag_in_o]
+    in the goal normaliser's units; without the flag it stays the paper's [o, g]."""
+    dims, rng = {"o": 10, "g": 3, "u": 4, "T": 5}, np.random.default_rng(0)
+    o, g = rng.normal(size=(6, 10)).astype(np.float32), rng.normal(size=(6, 3)).astype(np.float32)
+    plain = oe.Agent(oe.Config(env="FetchReach", demos="none", hidden=16, layers=2).resolved(), dims,
+                     oe.SPARSE_MIN_REWARD, slice(3, 6))
+    assert plain.inputs(o, g).shape == (6, 13)                                  # the flag off: the slice unused
+    cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=2, goal_relative=True).resolved()
+    agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD, slice(3, 6))
+    agent.update_normalizer({"o": rng.normal(size=(50, 10)) * 3, "g": rng.normal(size=(50, 3)) + 1.0})
+    x = agent.inputs(o, g)
+    assert x.shape == (6, 16) and agent.actor.net[0].in_features == agent.critic.net[0].in_features - 4 == 16
+    std = torch.as_tensor(agent.g_norm.std, dtype=torch.float32)
+    torch.testing.assert_close(x[:, 13:], torch.as_tensor(g - o[:, 3:6]) / std)
+    with torch.no_grad():
+        np.testing.assert_allclose(agent.act(o, g, explore=False, rng=rng), agent.actor(x).numpy(), atol=1e-6)
+    with pytest.raises(oe.UsageError, match="achieved goal"):
+        oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)                               # nowhere to read ag from
