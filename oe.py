@@ -481,7 +481,7 @@ class Agent:
 
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
         """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised. With --goal-relative (beyond
-        the paper) also g - ag in the goal normaliser's units, ag the achieved goal inside o: the
+        the paper) |g| more, g - ag in the goal normaliser's units, ag the achieved goal inside o: the
         demonstrator's moves depend on where each block is from its target, and with 100 demos' layouts
         an MLP learns that difference from absolute positions only where the demos went."""
         c = self.cfg.clip_obs
