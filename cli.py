@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
 AT_LEAST_1 = ("n_bits", "epochs", "cycles", "num_envs", "optim_steps", "test_episodes", "hidden", "layers",
               "batch_size", "buffer_size", "her_k", "n_demos", "demo_rows", "torch_threads")
 AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_margin", "actor_weight_decay",
-              "bc_half_life", "target_noise")
+              "bc_half_life", "target_noise", "self_imitation")
 ABOVE_0 = ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps")
 IN_0_1 = ("polyak", "random_eps", "reset_prob")          # probabilities and the averaging weight: [0, 1]
 IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are clipped to r_min / (1 - gamma)
@@ -96,7 +96,7 @@ def config_from_args(given: dict) -> Config:
         raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
     if not cfg.uses_demos:
         demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept",
-                                        "qfilter_margin", "bc_half_life")
+                                        "qfilter_margin", "bc_half_life", "self_imitation")
                       if n in given]
         if demo_flags:
             raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")

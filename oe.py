@@ -117,6 +117,8 @@ class Config:
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
     bc_only: bool = F(False, "behaviour cloning alone (the paper's BC baseline): no critic, reward, filter or resets")
     reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice)")
+    self_imitation: int = F(0, "beyond the paper: R_D also keeps up to this many of the agent's own successful "
+                            "episodes from fresh starts (FIFO; 0: the demos alone, the paper's)")
     # run
     run_dir: str = F("", "where logs and checkpoints go ('': runs/<env>-<method>-s<seed>)")
     torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little, and runs share the cores)")
@@ -264,14 +266,15 @@ class Normalizer:
 
 class EpisodeBuffer:
     """Whole episodes in arrays: o, ag of shape (E, T+1, .) and g, u of shape (E, T, .), kept whole because
-    HER needs each transition's later achieved goals; when full, the oldest are overwritten (FIFO)."""
+    HER needs each transition's later achieved goals; when full, the oldest are overwritten (FIFO), all
+    but the first `pinned` episodes stored (R_D's demonstrations under --self-imitation)."""
 
     KEYS_T1 = ("o", "ag")   # one more entry than actions: the state after the last action
     KEYS_T = ("g", "u")
 
     def __init__(self, max_episodes: int, dims: dict):
         T = dims["T"]
-        self.max_episodes, self.T = max_episodes, T
+        self.max_episodes, self.T, self.pinned = max_episodes, T, 0
         self.data = {"o": np.zeros((max_episodes, T + 1, dims["o"]), np.float32),
                      "ag": np.zeros((max_episodes, T + 1, dims["g"]), np.float32),
                      "g": np.zeros((max_episodes, T, dims["g"]), np.float32),
@@ -279,11 +282,11 @@ class EpisodeBuffer:
         self.next, self.size = 0, 0
 
     def store(self, episodes: dict):
-        n = episodes["o"].shape[0]
-        idx = (self.next + np.arange(n)) % self.max_episodes
+        n, ring = episodes["o"].shape[0], self.max_episodes - self.pinned
+        idx = self.pinned + (self.next - self.pinned + np.arange(n)) % ring
         for k, arr in self.data.items():
             arr[idx] = episodes[k]
-        self.next = int((self.next + n) % self.max_episodes)
+        self.next = int(self.pinned + (self.next - self.pinned + n) % ring)
         self.size = min(self.size + n, self.max_episodes)
 
     def sample(self, n: int, strategy: str, k: int, reward_fn, rng: np.random.Generator) -> dict:
@@ -348,11 +351,24 @@ def demos_for_run(cfg: Config, dims: dict, rank: int = 0, world: int = 1, state_
         raise UsageError(str(e)) from None
 
 
-def demo_buffer(demos, dims: dict) -> EpisodeBuffer:
-    """R_D: the demonstrations, in the same format as the agent's buffer R and never overwritten."""
-    buf = EpisodeBuffer(len(demos.u), dims)
+def demo_buffer(demos, dims: dict, own_episodes: int = 0) -> EpisodeBuffer:
+    """R_D: the demonstrations, in the same format as the agent's buffer R and never overwritten; with
+    room for `own_episodes` of the agent's successful episodes after them (--self-imitation)."""
+    buf = EpisodeBuffer(len(demos.u) + own_episodes, dims)
     buf.store({"o": demos.o, "ag": demos.ag, "g": demos.g, "u": demos.u})
+    buf.pinned = len(demos.u)
     return buf
+
+
+def imitate_own_successes(demo_buf: EpisodeBuffer, ep: dict, ep_stats: dict) -> int:
+    """Beyond the paper (--self-imitation, after Oh et al. 2018's self-imitation learning): the training
+    episodes that end in success join R_D, so BC clones them as it clones the demos. Only fresh starts: an
+    episode from a demo state (IV-D) replays a layout the demos already hold, and the 100 demos' limit on
+    FetchStack3 is how few layouts they cover (results/stack3). Returns how many joined."""
+    joins = (ep_stats["success"] > 0) & ~ep_stats["from_demo"]
+    if joins.any():
+        demo_buf.store({k: v[joins] for k, v in ep.items()})
+    return int(joins.sum())
 
 
 def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer | None, reward_fn,
@@ -755,7 +771,7 @@ class Run:
         self.demos, self.demo_buf = None, None
         if cfg.uses_demos:
             self.demos = demos_for_run(cfg, self.dims, self.rank, self.world, sim_state_shapes(self.envs[0]))
-            self.demo_buf = demo_buffer(self.demos, self.dims)
+            self.demo_buf = demo_buffer(self.demos, self.dims, cfg.self_imitation)
             self.agent.update_normalizer(self.demo_buf.sample(
                 self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
         self.epoch, self.env_steps, self.optim_steps, self.history = 0, 0, 0, []
@@ -780,6 +796,8 @@ class Run:
         ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True, demos=self.demos,
                                reset_prob=cfg.reset_prob if cfg.resets else 0.0)
         self.env_steps += len(self.envs) * dims["T"] * self.world      # every worker's steps
+        if cfg.self_imitation:
+            imitate_own_successes(self.demo_buf, ep, ep_stats)
         if cfg.bc_only:       # BC alone learns from the demos only: its own episodes are not kept
             for _ in range(cfg.optim_steps):
                 stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))

@@ -237,6 +237,8 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--target-noise", "-0.2"], ["--target-noise", "at least 0"]),
     (["--bc-only", "--target-noise", "0.2"], ["--target-noise", "--bc-only"]),
     (["--env", "BitFlip", "--target-noise", "0.2"], ["--target-noise", "DQN"]),
+    (["--self-imitation", "-5"], ["--self-imitation", "at least 0"]),
+    (["--env", "FetchPush", "--demos", "none", "--self-imitation", "100"], ["--self-imitation", "demonstrations"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)

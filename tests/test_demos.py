@@ -424,3 +424,50 @@ def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keep
     torch.testing.assert_close(actor_grads(mean_kept) - actor_grads(no_bc), torch.cat([g.flatten() for g in grad]),
                                atol=1e-6, rtol=1e-4)
     assert oe.Config(bc_mean_kept=True, demos="x.npz").method_name() == "oe-bcmeankept"
+
+
+# -- beyond the paper: --self-imitation --------------------------------------------------------
+
+def episodes_marked(dims, marks):
+    """One episode per mark, every entry of its o equal to the mark (to tell episodes apart in a buffer)."""
+    K, T = len(marks), dims["T"]
+    m = np.asarray(marks, np.float32)[:, None, None]
+    return {"o": np.ones((K, T + 1, dims["o"]), np.float32) * m, "ag": np.zeros((K, T + 1, dims["g"]), np.float32),
+            "g": np.zeros((K, T, dims["g"]), np.float32), "u": np.zeros((K, T, dims["u"]), np.float32)}
+
+
+def test_self_imitation_adds_the_successful_fresh_episodes_to_r_d_fifo_and_never_overwrites_a_demo(
+        pick_file, pick_env):
+    dims = dims_of(pick_env)
+    d = demos.load(pick_file, PICK, dims)
+    demo_buf = oe.demo_buffer(d, dims, own_episodes=2)
+    assert demo_buf.size == len(d.u) == 4
+    stats = {"success": np.array([1.0, 1.0, 0.0]), "from_demo": np.array([False, True, False])}
+    assert oe.imitate_own_successes(demo_buf, episodes_marked(dims, [-1, -2, -3]), stats) == 1  # a success from a
+    assert demo_buf.size == 5 and (demo_buf.data["o"][4] == -1).all()       # demo state, and a failure, stay out
+    for mark in (-4, -5):
+        oe.imitate_own_successes(demo_buf, episodes_marked(dims, [mark]),
+                                 {"success": np.ones(1), "from_demo": np.zeros(1, bool)})
+    assert demo_buf.size == 6
+    assert sorted(demo_buf.data["o"][4:, 0, 0]) == [-5, -4]                 # the oldest own episode went first
+    np.testing.assert_array_equal(demo_buf.data["o"][:4], d.o)              # the demos, untouched
+    assert oe.demo_buffer(d, dims).max_episodes == 4                        # off: R_D is the demos alone
+
+
+def test_a_run_with_self_imitation_logs_its_own_episodes_in_r_d_and_resumes_exactly(tmp_path):
+    import test_cli
+    demo_file = str(tmp_path / "push.npz")
+    demos.save(demo_file, *demos.record("FetchPush-v4", 2, seed=1))
+    args = ["--env", "FetchPush", "--demos", demo_file, "--n-demos", "2", "--cycles", "10", "--optim-steps", "1",
+            "--batch-size", "32", "--demo-rows", "8", "--hidden", "16", "--layers", "1", "--test-episodes", "1",
+            "--self-imitation", "3", "--random-eps", "0.5", "--no-progress"]
+    cli.main(args + ["--epochs", "3", "--run-dir", str(tmp_path / "whole")])
+    cli.main(args + ["--epochs", "1", "--run-dir", str(tmp_path / "split")])
+    cli.main(["--resume", str(tmp_path / "split"), "--epochs", "3"])
+    whole = test_cli.rows(tmp_path / "whole")
+    assert whole == test_cli.rows(tmp_path / "split")
+    test_cli.assert_same_networks(tmp_path / "whole", tmp_path / "split")
+    own = [float(r["own_episodes_in_demo_buffer"]) for r in whole]
+    assert own == sorted(own) and 0 < own[-1] <= 3, own
+    saved = oe.load_checkpoint(str(tmp_path / "whole"))["workers"][0]["demo_buffer"]
+    assert int(saved["size"]) == 2 + own[-1]
