@@ -141,3 +141,23 @@ def test_the_critic_ascent_trains_the_actor_alone_at_the_scaled_rl_weight(runs):
     assert same(moved.critic, saved.critic) and same(moved.critic_targ, saved.critic_targ)
     assert same(moved.actor_targ, saved.actor_targ) and not same(moved.actor, saved.actor)
     assert 0.0 <= ascent.play(runs["oe"], moved, 2)["success"] <= 1.0
+
+
+def test_the_noise_play_at_std_0_is_the_play_and_with_noise_acts_with_it(runs, monkeypatch):
+    """results/stack3/noise_play.py: std 0 plays exactly `oe.py --play CKPT --seed 999`'s episodes; a std
+    above 0 explores with that Gaussian noise and no random actions."""
+    import importlib.util
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack3",
+                        "noise_play.py")
+    spec = importlib.util.spec_from_file_location("noise_play", path)
+    noise_play = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(noise_play)
+    ckpt = cli.checkpoint_for(runs["oe"], {})
+    played = cli.play(runs["oe"], {"test_episodes": 4, "seed": noise_play.TEST_SEED})["success"]
+    assert noise_play.success_at_noise(runs["oe"], ckpt, 0.0, 4, False) == played
+    acted = []
+    original = oe.Agent.act
+    monkeypatch.setattr(oe.Agent, "act", lambda self, o, g, explore, rng: acted.append(
+        (explore, self.cfg.random_eps, self.cfg.noise_eps)) or original(self, o, g, explore, rng))
+    noise_play.success_at_noise(runs["oe"], ckpt, 0.03, 2, False)
+    assert set(acted) == {(True, 0.0, 0.03)}
