@@ -22,11 +22,17 @@ SIZE = 240                                     # frame width and height, small e
 
 
 def use_offscreen_gl():
-    """Render without a screen: MUJOCO_GL=egl where it is unset, on Linux. Gymnasium's renderer reads
-    the variable when it makes its first GL context, not when mujoco is imported, so this works after
-    `import mujoco` too (with it unset, the renderer would try GLFW, which needs a display)."""
-    if "MUJOCO_GL" not in os.environ and sys.platform.startswith("linux"):
-        os.environ["MUJOCO_GL"] = "egl"
+    """Render without a screen: MUJOCO_GL=egl where it is unset, on Linux (unset, the renderers would try
+    GLFW, which needs a display). Gymnasium's renderer reads the variable when it makes its first GL
+    context; mujoco.Renderer (FetchStack's) uses the backend mujoco chose from it at `import mujoco`,
+    which has happened by now, so that choice is made again here as mujoco would have made it."""
+    if "MUJOCO_GL" in os.environ or not sys.platform.startswith("linux"):
+        return
+    os.environ["MUJOCO_GL"] = "egl"
+    chosen = sys.modules.get("mujoco.rendering.classic.gl_context")
+    if chosen is not None:
+        from mujoco.egl import GLContext
+        chosen.GLContext = GLContext
 
 
 def bordered(frames: list, success: bool) -> list:
