@@ -454,13 +454,20 @@ def test_self_imitation_adds_the_successful_fresh_episodes_to_r_d_fifo_and_never
     assert oe.demo_buffer(d, dims).max_episodes == 4                        # off: R_D is the demos alone
 
 
-def test_a_run_with_self_imitation_logs_its_own_episodes_in_r_d_and_resumes_exactly(tmp_path):
+def test_a_run_with_self_imitation_logs_its_own_episodes_in_r_d_and_resumes_exactly(pick_file, tmp_path, monkeypatch):
     import test_cli
-    demo_file = str(tmp_path / "push.npz")
-    demos.save(demo_file, *demos.record("FetchPush-v4", 2, seed=1))
-    args = ["--env", "FetchPush", "--demos", demo_file, "--n-demos", "2", "--cycles", "10", "--optim-steps", "1",
-            "--batch-size", "32", "--demo-rows", "8", "--hidden", "16", "--layers", "1", "--test-episodes", "1",
-            "--self-imitation", "3", "--random-eps", "0.5", "--no-progress"]
+    rollout = oe.rollout
+
+    def first_env_succeeds(envs, agent, dims, rng, explore, demos=None, reset_prob=0.0):
+        """Training episodes of the first env count as successes (a random policy hardly ever succeeds)."""
+        ep, stats = rollout(envs, agent, dims, rng, explore, demos, reset_prob)
+        if explore:
+            stats["success"][0] = 1.0
+        return ep, stats
+    monkeypatch.setattr(oe, "rollout", first_env_succeeds)
+    args = ["--env", "FetchPickAndPlace", "--demos", pick_file, "--n-demos", "4", "--cycles", "2", "--optim-steps",
+            "1", "--batch-size", "32", "--demo-rows", "8", "--hidden", "16", "--layers", "1", "--test-episodes", "1",
+            "--self-imitation", "3", "--reset-prob", "0.3", "--no-progress"]
     cli.main(args + ["--epochs", "3", "--run-dir", str(tmp_path / "whole")])
     cli.main(args + ["--epochs", "1", "--run-dir", str(tmp_path / "split")])
     cli.main(["--resume", str(tmp_path / "split"), "--epochs", "3"])
@@ -468,6 +475,6 @@ def test_a_run_with_self_imitation_logs_its_own_episodes_in_r_d_and_resumes_exac
     assert whole == test_cli.rows(tmp_path / "split")
     test_cli.assert_same_networks(tmp_path / "whole", tmp_path / "split")
     own = [float(r["own_episodes_in_demo_buffer"]) for r in whole]
-    assert own == sorted(own) and 0 < own[-1] <= 3, own
+    assert own[0] > 0 and own == sorted(own) and own[-1] == 3, own        # grown past the split, then full
     saved = oe.load_checkpoint(str(tmp_path / "whole"))["workers"][0]["demo_buffer"]
-    assert int(saved["size"]) == 2 + own[-1]
+    assert int(saved["size"]) == 4 + 3
