@@ -42,6 +42,11 @@ def test_a_demonstrator_gif_shows_success_as_a_green_border(tmp_path):
     assert np.abs(corner - video.SUCCESS_RGB).max() < 40          # the demonstrator succeeds: green
 
 
+def oe_horizon(name: str) -> int:
+    import oe
+    return oe.env_dims(oe.make_env(oe.Config(env=name, demos="none")))["T"]
+
+
 def test_a_video_of_a_stacking_policy_renders_offscreen_with_mujoco_gl_unset(tmp_path):
     """FetchStack renders with mujoco.Renderer, whose GL backend mujoco picks at import, before --video is read."""
     trained = run("oe.py", "--env", "FetchStack1", "--demos", "none", "--epochs", "1", "--cycles", "1",
@@ -53,11 +58,6 @@ def test_a_video_of_a_stacking_policy_renders_offscreen_with_mujoco_gl_unset(tmp
     assert out.returncode == 0, out.stderr
     frames = imageio.v3.imread(str(tmp_path / "stack.gif"))
     assert frames.shape[0] == oe_horizon("FetchStack1") + 1 and frames[0].std() > 0    # a picture, not a blank
-
-
-def oe_horizon(name: str) -> int:
-    import oe
-    return oe.env_dims(oe.make_env(oe.Config(env=name, demos="none")))["T"]
 
 
 def test_the_border_is_green_for_success_and_red_for_failure():
