@@ -244,6 +244,19 @@ def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_pa
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)
 
 
+def test_runs_that_differ_in_one_setting_beyond_the_paper_get_different_default_run_dirs():
+    """The default run dir (runs/<env>-<method>-s<seed>) names every setting beyond the paper, so a second run
+    with one of them changed does not land in the first's directory (where it would be refused)."""
+    base = {"env": "FetchStack2", "demos": "x.npz", "qfilter_margin": 1.0}
+    changes = [{}, {"lr_actor": 3e-4}, {"actor_weight_decay": 0.1}, {"target_noise": 0.2},
+               {"goal_relative": True}, {"self_imitation": 1000}]
+    dirs = [cli.config_from_args(dict(base, **c)).run_dir for c in changes]
+    assert len(set(dirs)) == len(dirs)
+    assert dirs[0] == os.path.join("runs", "FetchStack2-oe-qmargin1-s0")
+    bc = cli.config_from_args({"env": "FetchStack2", "demos": "x.npz", "bc_only": True, "goal_relative": True})
+    assert bc.run_dir == os.path.join("runs", "FetchStack2-bc-goalrel-s0")
+
+
 def test_a_full_1m_transition_fetch_buffer_checkpoints_in_about_136_mib(tmp_path):
     """The checkpoint carries the replay buffer: o, ag (T+1 per episode) and g, u (T), as float32."""
     dims = {"o": 25, "g": 3, "u": 4, "T": 50}
