@@ -164,22 +164,21 @@ class Config:
     def method_name(self) -> str:
         """The method part of the default run directory: the method, each part of it turned off, and each
         setting beyond the paper (two runs that differ in one get different directories)."""
-        actor = (f"-lra{self.lr_actor:g}" if self.lr_actor != Config.lr_actor else "") + \
+        tweaks = (f"-lra{self.lr_actor:g}" if self.lr_actor != Config.lr_actor else "") + \
             (f"-wd{self.actor_weight_decay:g}" if self.actor_weight_decay else "") + \
-            ("-goalrel" if self.goal_relative else "")
+            ("-goalrel" if self.goal_relative else "") + (f"-si{self.self_imitation}" if self.self_imitation else "")
         if self.bc_only:
-            return "bc" + actor
+            return "bc" + tweaks
         if not self.uses_demos:
             dqn = env_id(self.env) == "BitFlip-v0" and self.discrete_bitflip     # DQNAgent learns it
             if self.her:
-                return ("her-dqn" if dqn else "her") + actor
-            return ("dqn" if dqn else "ddpg") + actor
+                return ("her-dqn" if dqn else "her") + tweaks
+            return ("dqn" if dqn else "ddpg") + tweaks
         off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
         return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "") + \
             (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "") + \
             (f"-bchalf{self.bc_half_life}" if self.bc_half_life else "") + \
-            (f"-tnoise{self.target_noise:g}" if self.target_noise else "") + actor + \
-            (f"-si{self.self_imitation}" if self.self_imitation else "")
+            (f"-tnoise{self.target_noise:g}" if self.target_noise else "") + tweaks
 
 
 # == 2. Environments ===============================================================================
