@@ -162,8 +162,9 @@ class Config:
             lambda2=self.lambda2 if self.lambda2 is not None else 1.0 / self.demo_rows)
 
     def method_name(self) -> str:
-        """The method part of the default run directory: the method, each part of it turned off, and each
-        setting beyond the paper (two runs that differ in one get different directories)."""
+        """The method part of the default run directory: the method, each part of it turned off, each flag
+        beyond the paper and an actor learning rate other than the paper's (two runs that differ in one of them
+        get different directories)."""
         tweaks = (f"-lra{self.lr_actor:g}" if self.lr_actor != Config.lr_actor else "") + \
             (f"-wd{self.actor_weight_decay:g}" if self.actor_weight_decay else "") + \
             ("-goalrel" if self.goal_relative else "") + (f"-si{self.self_imitation}" if self.self_imitation else "")
