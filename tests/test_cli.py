@@ -245,7 +245,8 @@ def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_pa
 
 
 def test_runs_that_differ_in_one_setting_beyond_the_paper_get_different_default_run_dirs():
-    """The default run dir (runs/<env>-<method>-s<seed>) names every setting beyond the paper, so a second run
+    """The default run dir (runs/<env>-<method>-s<seed>) names every flag beyond the paper and the actor's learning
+    rate where it is not the paper's, so a second run
     with one of them changed does not land in the first's directory (where it would be refused)."""
     base = {"env": "FetchStack2", "demos": "x.npz", "qfilter_margin": 1.0}
     changes = [{}, {"lr_actor": 3e-4}, {"actor_weight_decay": 0.1}, {"target_noise": 0.2},
