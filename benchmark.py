@@ -328,7 +328,7 @@ def env_rates(names, seconds: float) -> str:
 
 
 def table(cfg: oe.Config, rows, floor) -> str:
-    lines = [f"{oe.env_id(cfg.env)}, method {cfg.method_name()}, {cfg.num_envs} envs, torch threads "
+    lines = [f"{oe.env_id(cfg.env)}, method {cli.method_name(cfg)}, {cfg.num_envs} envs, torch threads "
              f"{cfg.torch_threads}; {platform.processor() or platform.machine()}, {platform.node()}, "
              f"python {platform.python_version()}, torch {torch.__version__}, mujoco {mujoco.__version__}",
              "", "| measure | per second | ratio to (a) |", "|---|---:|---:|"]

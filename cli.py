@@ -73,6 +73,27 @@ def check_ranges(given: dict):
                 raise UsageError(f"{flag} must be {text}, got {v:g}")
 
 
+def method_name(cfg: Config) -> str:
+    """The method part of the default run directory: the method, each part of it turned off, each flag
+    beyond the paper and an actor learning rate other than the paper's (two runs that differ in one of them
+    get different directories)."""
+    tweaks = (f"-lra{cfg.lr_actor:g}" if cfg.lr_actor != Config.lr_actor else "") + \
+        (f"-wd{cfg.actor_weight_decay:g}" if cfg.actor_weight_decay else "") + \
+        ("-goalrel" if cfg.goal_relative else "") + (f"-si{cfg.self_imitation}" if cfg.self_imitation else "")
+    if cfg.bc_only:
+        return "bc" + tweaks
+    if not cfg.uses_demos:
+        dqn = env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip     # DQNAgent learns it
+        if cfg.her:
+            return ("her-dqn" if dqn else "her") + tweaks
+        return ("dqn" if dqn else "ddpg") + tweaks
+    off = [n for n, on in (("bc", cfg.bc), ("qfilter", cfg.qfilter), ("resets", cfg.resets)) if not on]
+    return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if cfg.bc_mean_kept else "") + \
+        (f"-qmargin{cfg.qfilter_margin:g}" if cfg.qfilter_margin else "") + \
+        (f"-bchalf{cfg.bc_half_life}" if cfg.bc_half_life else "") + \
+        (f"-tnoise{cfg.target_noise:g}" if cfg.target_noise else "") + tweaks
+
+
 def config_from_args(given: dict) -> Config:
     """A Config from explicitly given flags, refusing values and combinations that cannot work."""
     check_ranges(given)
@@ -132,7 +153,7 @@ def config_from_args(given: dict) -> Config:
                          "learnt by DQN, which has none (add --no-discrete-bitflip)")
     if not cfg.run_dir:
         name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
-        cfg.run_dir = os.path.join("runs", f"{name}-{cfg.method_name()}-s{cfg.seed}")
+        cfg.run_dir = os.path.join("runs", f"{name}-{method_name(cfg)}-s{cfg.seed}")
     return cfg
 
 
@@ -308,7 +329,7 @@ def main(argv=None) -> int:
     check_writable(os.path.join(cfg.run_dir, "config.json"), "run directory")
     rank, workers = world()
     if rank == 0:
-        print(f"{cfg.run_dir}: {cfg.method_name()} on {env_id(cfg.env)}, seed {cfg.seed}"
+        print(f"{cfg.run_dir}: {method_name(cfg)} on {env_id(cfg.env)}, seed {cfg.seed}"
               + (f", {workers} workers" if workers > 1 else ""), flush=True)
         if cfg.precision == "bf16" and cfg.torch_device.type == "cpu" and not native_bf16_matmuls():
             print("note: this CPU has no native bf16 matmuls (AMX or AVX512-BF16), so --precision bf16 is "

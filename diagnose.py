@@ -219,7 +219,7 @@ def main(argv=None) -> int:
     if args.batches < 1 or args.bins < 1:
         raise oe.UsageError("--batches and --bins must be at least 1")
     run = restore(args.run)
-    print(f"{args.run}: {run.cfg.method_name()} on {oe.env_id(run.cfg.env)}, epoch {run.epoch}, "
+    print(f"{args.run}: {cli.method_name(run.cfg)} on {oe.env_id(run.cfg.env)}, epoch {run.epoch}, "
           f"{run.env_steps} env steps\n")
     print(bellman_table(bellman_errors(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))))
     if run.demos is not None:

@@ -161,26 +161,6 @@ class Config:
             lambda1=self.lambda1 if self.lambda1 is not None else (0.001 if d else 1.0),
             lambda2=self.lambda2 if self.lambda2 is not None else 1.0 / self.demo_rows)
 
-    def method_name(self) -> str:
-        """The method part of the default run directory: the method, each part of it turned off, each flag
-        beyond the paper and an actor learning rate other than the paper's (two runs that differ in one of them
-        get different directories)."""
-        tweaks = (f"-lra{self.lr_actor:g}" if self.lr_actor != Config.lr_actor else "") + \
-            (f"-wd{self.actor_weight_decay:g}" if self.actor_weight_decay else "") + \
-            ("-goalrel" if self.goal_relative else "") + (f"-si{self.self_imitation}" if self.self_imitation else "")
-        if self.bc_only:
-            return "bc" + tweaks
-        if not self.uses_demos:
-            dqn = env_id(self.env) == "BitFlip-v0" and self.discrete_bitflip     # DQNAgent learns it
-            if self.her:
-                return ("her-dqn" if dqn else "her") + tweaks
-            return ("dqn" if dqn else "ddpg") + tweaks
-        off = [n for n, on in (("bc", self.bc), ("qfilter", self.qfilter), ("resets", self.resets)) if not on]
-        return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if self.bc_mean_kept else "") + \
-            (f"-qmargin{self.qfilter_margin:g}" if self.qfilter_margin else "") + \
-            (f"-bchalf{self.bc_half_life}" if self.bc_half_life else "") + \
-            (f"-tnoise{self.target_noise:g}" if self.target_noise else "") + tweaks
-
 
 # == 2. Environments ===============================================================================
 # envs.py builds them under short names (env_id, make_env), with r_min (min_reward) and the sizes of o, g, u

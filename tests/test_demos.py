@@ -362,7 +362,7 @@ def test_the_q_filter_margin_keeps_a_demo_action_unless_the_policy_wins_by_more_
             y = probe.bellman_target(x2, torch.from_numpy(batch["r"][d]))
             rms = torch.sqrt(torch.mean(torch.square(probe.critic(x, torch.from_numpy(batch["u"][d])) - y)))
         assert float(seen["margin"]) == pytest.approx(k * rms.item(), rel=1e-5)
-    assert oe.Config(qfilter_margin=1.0, demos="x.npz").method_name() == "oe-qmargin1"
+    assert cli.method_name(oe.Config(qfilter_margin=1.0, demos="x.npz")) == "oe-qmargin1"
 
 
 def test_bc_half_life_halves_lambda2_every_h_env_steps_and_zero_keeps_the_papers_constant():
@@ -371,7 +371,7 @@ def test_bc_half_life_halves_lambda2_every_h_env_steps_and_zero_keeps_the_papers
     assert [oe.bc_decay(cfg, t) for t in (0, 100_000, 200_000)] == [1.0, 0.5, 0.25]
     assert oe.bc_decay(cfg, 50_000) == pytest.approx(2 ** -0.5)
     assert oe.bc_decay(oe.Config(demos="x.npz"), 10**7) == 1.0
-    assert cfg.method_name() == "oe-bchalf100000"
+    assert cli.method_name(cfg) == "oe-bchalf100000"
 
 
 def test_the_decayed_bc_weight_scales_exactly_the_bc_part_of_the_actors_gradient():
@@ -423,7 +423,7 @@ def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keep
     grad = torch.autograd.grad(l_mean, list(probe.actor.parameters()))
     torch.testing.assert_close(actor_grads(mean_kept) - actor_grads(no_bc), torch.cat([g.flatten() for g in grad]),
                                atol=1e-6, rtol=1e-4)
-    assert oe.Config(bc_mean_kept=True, demos="x.npz").method_name() == "oe-bcmeankept"
+    assert cli.method_name(oe.Config(bc_mean_kept=True, demos="x.npz")) == "oe-bcmeankept"
 
 
 # -- beyond the paper: --self-imitation --------------------------------------------------------
