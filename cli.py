@@ -91,7 +91,8 @@ def method_name(cfg: Config) -> str:
     return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if cfg.bc_mean_kept else "") + \
         (f"-qmargin{cfg.qfilter_margin:g}" if cfg.qfilter_margin else "") + \
         (f"-bchalf{cfg.bc_half_life}" if cfg.bc_half_life else "") + \
-        (f"-tnoise{cfg.target_noise:g}" if cfg.target_noise else "") + tweaks
+        (f"-tnoise{cfg.target_noise:g}" if cfg.target_noise else "") + ("-normdemos" if cfg.norm_demos_only else "") + \
+        tweaks
 
 
 def config_from_args(given: dict) -> Config:
@@ -117,7 +118,7 @@ def config_from_args(given: dict) -> Config:
         raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
     if not cfg.uses_demos:
         demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept",
-                                        "qfilter_margin", "bc_half_life", "self_imitation")
+                                        "qfilter_margin", "bc_half_life", "self_imitation", "norm_demos_only")
                       if n in given]
         if demo_flags:
             raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
@@ -144,6 +145,8 @@ def config_from_args(given: dict) -> Config:
         if clash:
             raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
                              f"cannot go with it")
+    if cfg.norm_demos_only and cfg.bc_only:
+        raise UsageError("--norm-demos-only fits the normaliser to the demos alone, which BC alone's always is")
     if cfg.target_noise and (cfg.bc_only or env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip):
         raise UsageError("--target-noise smooths the target action pi'(s') of DDPG's critic: --bc-only has no "
                          "critic, and BitFlip's DQN no actor (add --no-discrete-bitflip)")

@@ -99,6 +99,8 @@ class Config:
     norm_eps: float = F(0.01, "lower bound of the normaliser's std (HER: 0.01)")
     goal_relative: bool = F(False, "beyond the paper: the networks also see g - achieved goal (read from o), "
                             "where each object still has to go")
+    norm_demos_only: bool = F(False, "beyond the paper: the normaliser is fitted to the demonstrations alone (as BC "
+                              "alone's is), not to the agent's episodes too")
     # HER
     her: bool = F(True, "relabel goals with Hindsight Experience Replay")
     her_strategy: str = F("final", "final (the paper's: the episode's last achieved goal) or future")
@@ -792,9 +794,12 @@ class Run:
             self.agent.refresh_acting_weights()
             return ep_stats
         self.buffer.store(ep)
-        # the normaliser sees the new episodes' transitions, relabelled as training will see them
-        self.agent.update_normalizer(sample_her_transitions(
-            ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
+        # the normaliser sees the new episodes' transitions, relabelled as training will see them; under
+        # --norm-demos-only it keeps the demos' statistics of Run.__init__: the agent's failing episodes (blocks
+        # tumbled, knocked off the table) widen its std several times in the blocks' heights and rotations
+        if not cfg.norm_demos_only:
+            self.agent.update_normalizer(sample_her_transitions(
+                ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
         bc_scale = bc_decay(cfg, self.env_steps)
         for _ in range(cfg.optim_steps):
             stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng),

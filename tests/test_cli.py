@@ -239,6 +239,8 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--env", "BitFlip", "--target-noise", "0.2"], ["--target-noise", "DQN"]),
     (["--self-imitation", "-5"], ["--self-imitation", "at least 0"]),
     (["--env", "FetchPush", "--demos", "none", "--self-imitation", "100"], ["--self-imitation", "demonstrations"]),
+    (["--env", "FetchPush", "--demos", "none", "--norm-demos-only"], ["--norm-demos-only", "demonstrations"]),
+    (["--env", "FetchPush", "--bc-only", "--norm-demos-only"], ["--norm-demos-only", "BC alone"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)
@@ -250,7 +252,7 @@ def test_runs_that_differ_in_one_setting_beyond_the_paper_get_different_default_
     with one of them changed does not land in the first's directory (where it would be refused)."""
     base = {"env": "FetchStack2", "demos": "x.npz", "qfilter_margin": 1.0}
     changes = [{}, {"lr_actor": 3e-4}, {"actor_weight_decay": 0.1}, {"target_noise": 0.2},
-               {"goal_relative": True}, {"self_imitation": 1000}]
+               {"goal_relative": True}, {"self_imitation": 1000}, {"norm_demos_only": True}]
     dirs = [cli.config_from_args(dict(base, **c)).run_dir for c in changes]
     assert len(set(dirs)) == len(dirs)
     assert dirs[0] == os.path.join("runs", "FetchStack2-oe-qmargin1-s0")

@@ -426,6 +426,27 @@ def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keep
     assert cli.method_name(oe.Config(bc_mean_kept=True, demos="x.npz")) == "oe-bcmeankept"
 
 
+# -- beyond the paper: --norm-demos-only ---------------------------------------------------------
+
+@pytest.mark.parametrize("demos_only", [False, True])
+def test_the_normaliser_sees_the_agents_episodes_unless_norm_demos_only_keeps_the_demos_statistics(
+        pick_file, demos_only):
+    run = oe.Run(oe.Config(env="FetchPickAndPlace", demos=pick_file, n_demos=4, optim_steps=1, num_envs=1,
+                           batch_size=32, demo_rows=8, hidden=16, layers=1, norm_demos_only=demos_only,
+                           progress=False, run_dir="unused"))
+    norms = (run.agent.o_norm, run.agent.g_norm)
+    fitted = [(n.count, n.mean.copy(), n.std.copy()) for n in norms]
+    assert fitted[0][0] == 4 * run.dims["T"]                    # Run fits both to every demo transition first
+    run.train_cycle([])
+    for n, (count, mean, std) in zip(norms, fitted):
+        if demos_only:
+            assert n.count == count
+            np.testing.assert_array_equal(n.mean, mean)
+            np.testing.assert_array_equal(n.std, std)
+        else:
+            assert n.count == count + run.dims["T"]           # the cycle's one episode, every transition
+
+
 # -- beyond the paper: --self-imitation --------------------------------------------------------
 
 def episodes_marked(dims, marks):
