@@ -241,10 +241,10 @@ def write_logs(run):
             w.writeheader()
             w.writerows(run.history)
     write_atomically(os.path.join(d, "progress.csv"), csv_rows, "log", epoch)
-    name = os.path.basename(os.path.normpath(d))      # runs/<env>-<method>-s<seed> unless --run-dir names it
-    curves = {name: "test_success"}
+    label = os.path.basename(os.path.normpath(d))     # runs/<env>-<method>-s<seed> unless --run-dir names it
+    curves = {label: "test_success"}
     if run.cfg.test_target_policy:
-        curves[name + ", target policy"] = "test_success_target"
+        curves[label + ", target policy"] = "test_success_target"
     steps = np.array([row["env_steps"] for row in run.history])
     variants = {name: {run.cfg.seed: {"env_steps": steps, "test_success": np.array([row[k] for row in run.history])}}
                 for name, k in curves.items()}
