@@ -166,7 +166,7 @@ def test_the_noise_play_at_std_0_is_the_play_and_with_noise_acts_with_it(runs, m
 def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trained_ones(runs, tmp_path):
     """results/stack3/heldout_bc.py: the squared action error of the deterministic policy at each demo step,
     L_BC of that row as the training loss computes it; a file with nothing past the trained-on episodes is a
-    one-line error."""
+    one-line error; critic_ascent.py --heldout reports it for the actor it trained on."""
     import importlib.util
     import demo_file
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack3",
@@ -187,3 +187,9 @@ def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trai
         l_bc = oe.bc_loss(pi, torch.as_tensor(u), torch.ones(2 * T, dtype=torch.bool)).item()
     assert errors.sum() == pytest.approx(l_bc, rel=1e-4)
     assert cli.cli(heldout.main, [five, runs["oe"], "--train", "5"]) == 2
+    spec = importlib.util.spec_from_file_location("critic_ascent", os.path.join(os.path.dirname(os.path.dirname(
+        path)), "stack_search", "critic_ascent.py"))
+    ascent = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ascent)           # the ascent scores its actor on the held-out demos with it
+    assert ascent.main([runs["oe"], "--steps", "1", "--rl-scales", "0", "--test-episodes", "0", "--heldout", five,
+                        "--train", "3"]) == 0
