@@ -163,33 +163,30 @@ def test_the_noise_play_at_std_0_is_the_play_and_with_noise_acts_with_it(runs, m
     assert set(acted) == {(True, 0.0, 0.03)}
 
 
+
 def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trained_ones(runs, tmp_path):
-    """results/stack3/heldout_bc.py: the squared action error of the deterministic policy at each demo step,
-    L_BC of that row as the training loss computes it; a file with nothing past the trained-on episodes is a
-    one-line error; critic_ascent.py --heldout reports it for the actor it trained on."""
+    """results/stack_search/heldout_bc.py: the squared action error of the policy at each demo step, L_BC of
+    that row as the training loss computes it, on the file's demos past --skip; a file with nothing past them
+    is a one-line error; critic_ascent.py --heldout reports it for the actor it trained on."""
     import importlib.util
-    import demo_file
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack3",
-                        "heldout_bc.py")
-    spec = importlib.util.spec_from_file_location("heldout_bc", path)
-    heldout = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(heldout)
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack_search")
+
+    def script(name):
+        spec = importlib.util.spec_from_file_location(name, os.path.join(here, f"{name}.py"))
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    heldout, ascent = script("heldout_bc"), script("critic_ascent")
     five = str(tmp_path / "five.npz")
     demos.save(five, *demos.record("FetchPickAndPlace-v4", 5, seed=5))
     run = diagnose.restore(runs["oe"])
     agent, T = run.agent, run.dims["T"]
-    d = demo_file.load(five, oe.env_id("FetchPickAndPlace"), run.dims)
-    errors = heldout.imitation_errors(agent, d, slice(3, None))
-    assert errors.shape == (2, T)
-    o, g, u = d.o[3:, :-1].reshape(2 * T, -1), d.g[3:].reshape(2 * T, -1), d.u[3:].reshape(2 * T, -1)
+    d = heldout.heldout_demos(five, oe.env_id("FetchPickAndPlace"), run.dims, 3)
+    o, g, u = d.o[:, :-1].reshape(2 * T, -1), d.g.reshape(2 * T, -1), d.u.reshape(2 * T, -1)
     with torch.no_grad():
-        pi = agent.actor(agent.inputs(o, g))
-        l_bc = oe.bc_loss(pi, torch.as_tensor(u), torch.ones(2 * T, dtype=torch.bool)).item()
-    assert errors.sum() == pytest.approx(l_bc, rel=1e-4)
-    assert cli.cli(heldout.main, [five, runs["oe"], "--train", "5"]) == 2
-    spec = importlib.util.spec_from_file_location("critic_ascent", os.path.join(os.path.dirname(os.path.dirname(
-        path)), "stack_search", "critic_ascent.py"))
-    ascent = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ascent)           # the ascent scores its actor on the held-out demos with it
+        l_bc = oe.bc_loss(agent.actor(agent.inputs(o, g)), torch.as_tensor(u), torch.ones(2 * T, dtype=torch.bool))
+    assert heldout.action_errors(agent, d).sum() * 2 == pytest.approx(l_bc.item(), rel=1e-4)   # (T,): mean of 2
+    assert cli.cli(heldout.main, [runs["oe"], "--heldout", five, "--skip", "5"]) == 2
+    assert heldout.main([runs["oe"], "--heldout", five, "--skip", "3"]) == 0
     assert ascent.main([runs["oe"], "--steps", "1", "--rl-scales", "0", "--test-episodes", "0", "--heldout", five,
-                        "--train", "3"]) == 0
+                        "--skip", "3"]) == 0

@@ -4,12 +4,12 @@ alone), on minibatches drawn as training draws them and with the run's own Q-fil
 --test-episodes test episodes from env seeds no run trained on (the same episodes for every m).
 
     python results/stack_search/critic_ascent.py CKPT [--steps 2000 --rl-scales 0 1 10 100]
-        [--heldout DEMOS [--test-episodes 0]]
+        [--heldout DEMOS --skip 100 [--test-episodes 0]]
 
 If success rises with m, the critic's gradient improves the cloned policy and the paper's lambda1 is too
 small to use it; if it falls, the critic is not accurate enough to follow yet. Each m starts from the
 checkpoint's actor and its optimiser state; the critic and the target networks stay as they were saved.
-With --heldout, each m's actor is also scored on demos it never trained on (results/stack3/heldout_bc.py):
+With --heldout FILE, each m's actor is also scored on the file's demos past its first --skip (heldout_bc.py):
 does following the critic move the actor toward the demonstrator's actions on new layouts, or away?"""
 import argparse
 import dataclasses
@@ -21,10 +21,9 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 import cli  # noqa: E402
-import demo_file  # noqa: E402
 import diagnose  # noqa: E402
 import oe  # noqa: E402
-from results.stack3.heldout_bc import imitation_errors  # noqa: E402
+from results.stack_search.heldout_bc import action_errors, heldout_demos  # noqa: E402
 
 TEST_SEED = 999          # the plays' env seeds (`oe.py --play CKPT --seed 999`), none a run trained on
 
@@ -61,26 +60,20 @@ def main(argv=None) -> int:
     p.add_argument("--rl-scales", type=float, nargs="+", default=[0, 1, 10, 100])
     p.add_argument("--test-episodes", type=int, default=200)
     p.add_argument("--seed", type=int, default=0, help="of the minibatches")
-    p.add_argument("--heldout", help="a demo file whose first --train episodes the run trained on: the actor's "
-                                     "squared action error on those and on the rest")
-    p.add_argument("--train", type=int, default=100, help="with --heldout: the episodes the run trained on")
+    p.add_argument("--heldout", help="a demo file: the actor's squared action error on its episodes past --skip")
+    p.add_argument("--skip", type=int, default=0, help="with --heldout: its first episodes, the run's own demos")
     args = p.parse_args(argv)
     ckpt = cli.checkpoint_for(args.checkpoint, {})
-    demos = (demo_file.load(args.heldout, oe.env_id(ckpt["config"]["env"]), ckpt["dims"]) if args.heldout
-             else None)
-    if demos is not None and len(demos.u) <= args.train:
-        raise oe.UsageError(f"{args.heldout} has {len(demos.u)} episodes: none held out past the first {args.train}")
+    heldout = heldout_demos(args.heldout, ckpt["env_id"], ckpt["dims"], args.skip) if args.heldout else None
     print(f"| checkpoint | RL term weight | actor updates, critic frozen | success of {args.test_episodes} "
-          f"test episodes | blocks in place |" + (" squared action error: trained-on / held-out demos |" if demos
-                                                   else ""))
-    print("|---|---:|---:|---:|---|" + ("---:|" if demos else ""))
+          f"test episodes | blocks in place |" + (" squared action error on held-out demos |" if heldout else ""))
+    print("|---|---:|---:|---:|---|" + ("---:|" if heldout else ""))
     for m in args.rl_scales:
         agent = ascend(args.checkpoint, m, args.steps, args.seed)
         result = (play(args.checkpoint, agent, args.test_episodes) if args.test_episodes
                   else {"success": float("nan"), "blocks": []})
         blocks = " / ".join(f"{b:.2f}" for b in result["blocks"])
-        errors = (f" {imitation_errors(agent, demos, slice(0, args.train)).mean():.4f} / "
-                  f"{imitation_errors(agent, demos, slice(args.train, None)).mean():.4f} |" if demos else "")
+        errors = f" {action_errors(agent, heldout).mean():.4f} |" if heldout else ""
         print(f"| {os.path.basename(args.checkpoint)} | {m:g} lambda1 | {args.steps} | {result['success']:.3f} | "
               f"{blocks} |{errors}", flush=True)
     return 0
