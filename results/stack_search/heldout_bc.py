@@ -54,11 +54,11 @@ def main(argv=None):
     where = f"{os.path.basename(args.heldout)} past {args.skip}" if args.heldout else f"seed {args.heldout_seed}"
     print(f"| checkpoint | policy | own demos: thirds of the episode | held-out demos ({where}) | held-out / own |")
     print("|---|---|---:|---:|---:|")
+    heldout = heldout_demos(heldout_path, gid, first["dims"], args.skip)
     for path in args.checkpoints:
         ckpt = oe.load_checkpoint(path)
         cfg = dataclasses.replace(oe.Config(**ckpt["config"]), demos="none")
         own = oe.demos_for_run(dataclasses.replace(cfg, demos=ckpt["config"]["demos"]), ckpt["dims"])
-        heldout = heldout_demos(heldout_path, gid, ckpt["dims"], args.skip)
         for target in (False, True):
             run = oe.Run(cfg)
             cli.load_agent(run, ckpt, path)
