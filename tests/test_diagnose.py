@@ -1,6 +1,7 @@
 """diagnose.py: it measures the critic's training loss itself, profiles the Q-filter along the demos, and
 asks whether the critic values the states of successful episodes above those of failing ones."""
 import copy
+import importlib.util
 import os
 
 import numpy as np
@@ -14,6 +15,15 @@ import oe
 
 TINY = ["--env", "FetchPickAndPlace", "--cycles", "1", "--optim-steps", "2", "--batch-size", "32", "--hidden",
         "16", "--layers", "1", "--test-episodes", "2", "--epochs", "1", "--no-progress"]
+
+
+def results_script(folder: str, name: str):
+    """results/FOLDER/NAME.py imported as a module (the results scripts are not a package)."""
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", folder, f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="module")
@@ -128,12 +138,7 @@ def test_the_auc_is_the_chance_that_the_first_group_is_valued_higher_at_the_same
 def test_the_critic_ascent_trains_the_actor_alone_at_the_scaled_rl_weight(runs):
     """results/stack_search/critic_ascent.py: the actor moves, the critic and the target networks stay as
     saved, and the RL term's weight is m lambda1 (m = 0: cloning alone)."""
-    import importlib.util
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack_search",
-                        "critic_ascent.py")
-    spec = importlib.util.spec_from_file_location("critic_ascent", path)
-    ascent = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ascent)
+    ascent = results_script("stack_search", "critic_ascent")
     saved = diagnose.restore(runs["oe"]).agent
     moved = ascent.ascend(runs["oe"], 10.0, 3, seed=0)
     assert moved.cfg.lambda1 == pytest.approx(10 * saved.cfg.lambda1)
@@ -146,12 +151,7 @@ def test_the_critic_ascent_trains_the_actor_alone_at_the_scaled_rl_weight(runs):
 def test_the_noise_play_at_std_0_is_the_play_and_with_noise_acts_with_it(runs, monkeypatch):
     """results/stack3/noise_play.py: std 0 plays exactly `oe.py --play CKPT --seed 999`'s episodes; a std
     above 0 explores with that Gaussian noise and no random actions."""
-    import importlib.util
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack3",
-                        "noise_play.py")
-    spec = importlib.util.spec_from_file_location("noise_play", path)
-    noise_play = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(noise_play)
+    noise_play = results_script("stack3", "noise_play")
     ckpt = cli.checkpoint_for(runs["oe"], {})
     played = cli.play(runs["oe"], {"test_episodes": 4, "seed": noise_play.TEST_SEED})["success"]
     assert noise_play.success_at_noise(runs["oe"], ckpt, 0.0, 4, False) == played
@@ -168,15 +168,7 @@ def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trai
     """results/stack_search/heldout_bc.py: the squared action error of the policy at each demo step, L_BC of
     that row as the training loss computes it, on the file's demos past --skip; a file with nothing past them
     is a one-line error; critic_ascent.py --heldout reports it for the actor it trained on."""
-    import importlib.util
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "stack_search")
-
-    def script(name):
-        spec = importlib.util.spec_from_file_location(name, os.path.join(here, f"{name}.py"))
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module
-    heldout, ascent = script("heldout_bc"), script("critic_ascent")
+    heldout, ascent = results_script("stack_search", "heldout_bc"), results_script("stack_search", "critic_ascent")
     five = str(tmp_path / "five.npz")
     demos.save(five, *demos.record("FetchPickAndPlace-v4", 5, seed=5))
     run = diagnose.restore(runs["oe"])
