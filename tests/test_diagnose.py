@@ -166,8 +166,8 @@ def test_the_noise_play_at_std_0_is_the_play_and_with_noise_acts_with_it(runs, m
 
 def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trained_ones(runs, tmp_path):
     """results/stack_search/heldout_bc.py: the squared action error of the policy at each demo step, L_BC of
-    that row as the training loss computes it, on the file's demos past --skip; a file with nothing past them
-    is a one-line error; critic_ascent.py --heldout reports it for the actor it trained on."""
+    that row as the training loss computes it, on the file's demos past --skip; a file with nothing past them,
+    or a checkpoint of another env than the first's, is a one-line error; critic_ascent.py --heldout reports it for the actor it trained on."""
     heldout, ascent = results_script("stack_search", "heldout_bc"), results_script("stack_search", "critic_ascent")
     five = str(tmp_path / "five.npz")
     demos.save(five, *demos.record("FetchPickAndPlace-v4", 5, seed=5))
@@ -180,5 +180,9 @@ def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trai
     assert heldout.action_errors(agent, d).sum() * 2 == pytest.approx(l_bc.item(), rel=1e-4)   # (T,): mean of 2
     assert cli.cli(heldout.main, [runs["oe"], "--heldout", five, "--skip", "5"]) == 2
     assert heldout.main([runs["oe"], "--heldout", five, "--skip", "3"]) == 0
+    other_env = oe.load_checkpoint(runs["oe"])
+    other_env["env_id"] = "FetchPush-v4"                  # the held-out demos are the first checkpoint's env's
+    torch.save(other_env, tmp_path / "push.pt")
+    assert cli.cli(heldout.main, [runs["oe"], str(tmp_path / "push.pt"), "--heldout", five, "--skip", "3"]) == 2
     assert ascent.main([runs["oe"], "--steps", "1", "--rl-scales", "0", "--test-episodes", "0", "--heldout", five,
                         "--skip", "3"]) == 0

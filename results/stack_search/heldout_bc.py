@@ -57,6 +57,9 @@ def main(argv=None):
     heldout = heldout_demos(heldout_path, gid, first["dims"], args.skip)
     for path in args.checkpoints:
         ckpt = oe.load_checkpoint(path)
+        if ckpt["env_id"] != gid:
+            raise oe.UsageError(f"{path} is a {ckpt['env_id']} checkpoint; the held-out demos are {gid}'s "
+                                f"(the first checkpoint's): give checkpoints of one env")
         cfg = dataclasses.replace(oe.Config(**ckpt["config"]), demos="none")
         own = oe.demos_for_run(dataclasses.replace(cfg, demos=ckpt["config"]["demos"]), ckpt["dims"])
         for target in (False, True):
