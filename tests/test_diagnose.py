@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import cli
+import demo_file
 import demos
 import diagnose
 import oe
@@ -186,3 +187,18 @@ def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trai
     assert cli.cli(heldout.main, [runs["oe"], str(tmp_path / "push.pt"), "--heldout", five, "--skip", "3"]) == 2
     assert ascent.main([runs["oe"], "--steps", "1", "--rl-scales", "0", "--test-episodes", "0", "--heldout", five,
                         "--skip", "3"]) == 0
+
+
+def test_the_held_out_error_remakes_a_runs_cached_scripted_demos_where_the_checkout_has_none(runs, tmp_path,
+                                                                                           monkeypatch):
+    """A checkpoint of a `--demos auto` run names the cached scripted demos (demos/, not in git): heldout_bc.py on
+    a fresh checkout records them again from the demonstrator's seed, as `python oe.py` does, instead of failing."""
+    heldout = results_script("stack_search", "heldout_bc")
+    five = str(tmp_path / "five.npz")
+    demos.save(five, *demos.record("FetchPickAndPlace-v4", 5, seed=5))
+    auto = oe.load_checkpoint(runs["oe"])
+    auto["config"].update(demos="auto", n_demos=3)
+    torch.save(auto, tmp_path / "auto.pt")
+    monkeypatch.chdir(tmp_path)                           # no demos/ cache here
+    assert heldout.main([str(tmp_path / "auto.pt"), "--heldout", five, "--skip", "3"]) == 0
+    assert os.path.isfile(demo_file.cache_path("FetchPickAndPlace-v4", 3))

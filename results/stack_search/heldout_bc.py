@@ -61,7 +61,9 @@ def main(argv=None):
             raise oe.UsageError(f"{path} is a {ckpt['env_id']} checkpoint; the held-out demos are {gid}'s "
                                 f"(the first checkpoint's): give checkpoints of one env")
         cfg = dataclasses.replace(oe.Config(**ckpt["config"]), demos="none")
-        own = oe.demos_for_run(dataclasses.replace(cfg, demos=ckpt["config"]["demos"]), ckpt["dims"])
+        own_cfg = dataclasses.replace(cfg, demos=ckpt["config"]["demos"])
+        demos.ensure_cached(own_cfg)  # a fresh checkout has no demos/ cache: the run's own demos are made again
+        own = oe.demos_for_run(own_cfg, ckpt["dims"])
         for target in (False, True):
             run = oe.Run(cfg)
             cli.load_agent(run, ckpt, path)
