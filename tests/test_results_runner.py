@@ -95,3 +95,24 @@ def test_a_run_whose_checkpoint_was_lost_in_flight_trains_again_and_says_so(tmp_
     assert (out / "seed0.csv").read_text().count("\n") == 3                # trained again from the start
     assert run_seeds(repo, tmp_path, 0, epochs=3).returncode == 0          # a later resume keeps the record
     assert [line for line in info.read_text().splitlines() if line.startswith("lost: ")] == lost
+
+
+def test_the_play_table_keeps_the_rows_of_runs_whose_checkpoints_are_gone(tmp_path):
+    """results/versus_demonstrator.sh rewrites a group's table from the checkpoints it finds; a run played
+    in an earlier session whose machine (and checkpoint) is gone keeps its row, as measured then."""
+    repo = project_commit(tmp_path)
+    shutil.copy(os.path.join(ROOT, "results", "versus_demonstrator.sh"), repo / "results")
+    demos = tmp_path / "demos.npz"
+    subprocess.run(["python", "demos.py", "--env", "FetchPickAndPlace", "--episodes", "2", "--out", str(demos)],
+                   cwd=repo, check=True, capture_output=True)
+    table = repo / "results" / "group" / "versus_demonstrator.md"
+    os.makedirs(table.parent)
+    table.write_text("| policy | success (200 test episodes) | median steps to success |\n|---|---:|---:|\n"
+                     "| demonstrator (old.npz) | 0.100 (its 9 episodes) | 9.0 |\n| oe-s0 | 0.015 | 69.0 |\n")
+    env = {**os.environ, "OE_RUNS": str(tmp_path / "no-runs")}
+    done = subprocess.run(["bash", "results/versus_demonstrator.sh", "group", "FetchPickAndPlace", str(demos)],
+                          cwd=repo, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = table.read_text().splitlines()
+    assert rows[2].startswith("| demonstrator (demos.npz) | 1.000 (its 2 episodes) |")   # measured again
+    assert rows[3:] == ["| oe-s0 | 0.015 | 69.0 |"]                                       # kept as it was
