@@ -18,6 +18,9 @@ markdown tables:
    margin is that of its first-order term -grad_a Q(s, a_D) . (pi(s) - a_D), and the cosine between
    grad_a Q and pi(s) - a_D. A share near 1 with a cosine near 0 says the filter decides by the slope
    of Q along the actor's small fitting error, whose direction is unrelated to the critic's: a coin flip.
+   Table 2b splits the demos by whether they reach their goal: the margin and what the paper's filter
+   and the run's own (its --qfilter-margin) keep on each, i.e. whether the filter drops the actions of
+   an imperfect demonstrator's failed demos more than those of its successful ones (claim 3).
 3. The actor's two gradients on training minibatches, as the update computes them: the norm of
    lambda1 * grad(-J + action L2) (the RL term) and of lambda2 * grad L_BC (the Q-filter applied), and
    the cosine between them: how much the critic's gradient moves the actor next to cloning, and
@@ -88,12 +91,20 @@ def bellman_table(errors: dict) -> str:
     return "\n".join(lines)
 
 
-def qfilter_along_demos(run: oe.Run, n_bins: int) -> list[dict]:
-    """Per bin of demo time steps: Q-filter acceptance, margin Q(s,a_D) - Q(s,pi(s)) and BC error."""
+def demo_rows(run: oe.Run) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every demo step as the networks see it, each with its demo's own goal: inputs (E*T, o+g), a_D (E*T, |A|)."""
     demos, agent = run.demos, run.agent
     E, T = demos.u.shape[:2]
     x = agent.inputs(demos.o[:, :T].reshape(E * T, -1), demos.g.reshape(E * T, -1))
-    a = torch.from_numpy(np.asarray(demos.u, np.float32).reshape(E * T, -1)).requires_grad_(True)
+    return x, torch.from_numpy(np.asarray(demos.u, np.float32).reshape(E * T, -1))
+
+
+def qfilter_along_demos(run: oe.Run, n_bins: int) -> list[dict]:
+    """Per bin of demo time steps: Q-filter acceptance, margin Q(s,a_D) - Q(s,pi(s)) and BC error."""
+    agent = run.agent
+    E, T = run.demos.u.shape[:2]
+    x, a = demo_rows(run)
+    a.requires_grad_(True)
     q_demo = agent.critic(x, a)
     slope, = torch.autograd.grad(q_demo.sum(), a)          # grad_a Q(s, a) at a = a_D, per row
     with torch.no_grad():
@@ -117,6 +128,34 @@ def qfilter_table(bins: list[dict]) -> str:
              "| verdict = sign of the slope term | cos(grad_a Q, pi(s) - a_D) |", "|---|---:|---:|---:|---:|---:|"]
     lines += [f"| {b['steps'][0]}-{b['steps'][1]} | {b['kept']:.2f} | {b['margin']:+.3f} | {b['bc_error']:.4f} "
               f"| {b['by_slope']:.2f} | {b['cosine']:+.2f} |" for b in bins]
+    return "\n".join(lines)
+
+
+def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
+    """Table 2b: the margin and what the filters keep on the demos that reach their goal and on those that do
+    not. The run's own filter is its margin k times sigma_D (the RMS Bellman error on the demo rows, which
+    Agent.q_filter takes per minibatch and this pools over table 1's), all rows with --no-qfilter."""
+    x, a = demo_rows(run)
+    with torch.no_grad():
+        q_demo, q_pi = run.agent.critic(x, a), run.agent.critic(x, run.agent.actor(x))
+    shape, cfg = run.demos.u.shape[:2], run.cfg
+    margin = (q_demo - q_pi).numpy().reshape(shape)
+    paper = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(shape)
+    own = oe.q_filter_mask(q_demo, q_pi, cfg.qfilter_margin * sigma_demo).numpy().reshape(shape) \
+        if cfg.qfilter else np.ones(shape, dtype=bool)
+    success = run.demos.success
+    return {name: {"episodes": int(m.sum()), "margin": margin[m].mean(), "paper": paper[m].mean(), "own": own[m].mean()}
+            for name, m in (("reach their goal", success), ("do not", ~success)) if m.any()}
+
+
+def outcome_table(groups: dict, run: oe.Run, sigma_demo: float) -> str:
+    cfg = run.cfg
+    own = (f"k sigma_D = {cfg.qfilter_margin} x {sigma_demo:.3f}" if cfg.qfilter_margin else "the paper's") \
+        if cfg.qfilter else "none: --no-qfilter"
+    lines = [f"| demos that | episodes | mean Q(s,a_D) - Q(s,pi(s)) | the paper's filter keeps "
+             f"| this run's filter keeps (margin {own}) |", "|---|---:|---:|---:|---:|"]
+    lines += [f"| {name} | {g['episodes']} | {g['margin']:+.3f} | {g['paper']:.2f} | {g['own']:.2f} |"
+              for name, g in groups.items()]
     return "\n".join(lines)
 
 
@@ -221,10 +260,14 @@ def main(argv=None) -> int:
     run = restore(args.run)
     print(f"{args.run}: {cli.method_name(run.cfg)} on {oe.env_id(run.cfg.env)}, epoch {run.epoch}, "
           f"{run.env_steps} env steps\n")
-    print(bellman_table(bellman_errors(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))))
+    errors = bellman_errors(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))
+    print(bellman_table(errors))
     if run.demos is not None:
         print()
         print(qfilter_table(qfilter_along_demos(run, min(args.bins, run.demos.u.shape[1]))))
+        sigma_demo = float(np.sqrt(errors["demo rows (R_D)"][:, 0].mean()))
+        print()
+        print(outcome_table(qfilter_by_outcome(run, sigma_demo), run, sigma_demo))
         if run.cfg.bc:
             print()
             print(gradient_table(actor_gradients(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))))

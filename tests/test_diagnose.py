@@ -1,6 +1,7 @@
 """diagnose.py: it measures the critic's training loss itself, profiles the Q-filter along the demos, and
 asks whether the critic values the states of successful episodes above those of failing ones."""
 import copy
+import dataclasses
 import importlib.util
 import os
 
@@ -202,3 +203,20 @@ def test_the_held_out_error_remakes_a_runs_cached_scripted_demos_where_the_check
     monkeypatch.chdir(tmp_path)                           # no demos/ cache here
     assert heldout.main([str(tmp_path / "auto.pt"), "--heldout", five, "--skip", "3"]) == 0
     assert os.path.isfile(demo_file.cache_path("FetchPickAndPlace-v4", 3))
+
+
+def test_table_2b_splits_the_filters_verdicts_by_whether_each_demo_reaches_its_goal(runs):
+    run = diagnose.restore(runs["oe"])
+    run.demos.success[:] = [True, False, True]                  # as an imperfect demonstrator's file would say
+    groups = diagnose.qfilter_by_outcome(run, sigma_demo=0.5)
+    assert [g["episodes"] for g in groups.values()] == [2, 1]
+    T = run.demos.u.shape[1]
+    overall = np.mean([b["kept"] for b in diagnose.qfilter_along_demos(run, T)])    # table 2, one bin per step
+    kept = sum(g["paper"] * g["episodes"] for g in groups.values()) / 3
+    assert kept == pytest.approx(overall)                       # the paper's filter, as table 2 has it
+    assert all(g["own"] == g["paper"] for g in groups.values())  # the paper's form: no margin
+    run.cfg = dataclasses.replace(run.cfg, qfilter_margin=1e6)   # a margin no value gap can pass
+    assert all(g["own"] == 1.0 for g in diagnose.qfilter_by_outcome(run, 0.5).values())
+    run.cfg = dataclasses.replace(run.cfg, qfilter=False)
+    assert all(g["own"] == 1.0 for g in diagnose.qfilter_by_outcome(run, 0.5).values())
+    assert "this run's filter keeps (margin none: --no-qfilter)" in diagnose.outcome_table(groups, run, 0.5)
