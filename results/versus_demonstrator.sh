@@ -33,7 +33,7 @@ played=()
   done
   while IFS= read -r row; do
     [ -n "$row" ] || continue
-    for p in "${played[@]}"; do [[ "$row" == "$p"* ]] && continue 2; done
+    for seen in "${played[@]}"; do [[ "$row" == "$seen"* ]] && continue 2; done
     echo "$row"
   done <<< "$earlier"
 } > "$out.tmp"
