@@ -31,6 +31,7 @@ from demo_file import ARRAY_KEYS, DEMO_SEED, STATE_KEYS, Demos, cache_path, load
 
 GAIN = 10.0                 # action per metre of error: a full action moves the gripper 5 cm
 OPEN, CLOSE = 1.0, -1.0
+GIVE_UP = np.array([0.0, 0.0, 0.0, OPEN], np.float32)   # an imperfect demonstrator that gave up: still, open
 ALIGN_XY = 0.01             # m: gripper above the object to within this before descending
 GRASP_Z = 0.01              # m: gripper at the object's height to within this before closing
 GRASPED_WIDTH = 0.06        # sum of the two finger joints (m): closed on a 5 cm block is about 0.05
@@ -181,7 +182,7 @@ class ImperfectDemonstrator:
             self.waypoint = self.waypoint + grip                 # relative to where the gripper starts
         self.t += 1
         if self.give_up_at is not None and self.t > self.give_up_at:
-            return np.array([0.0, 0.0, 0.0, OPEN], np.float32)
+            return GIVE_UP.copy()
         if self.waypoint is not None and np.linalg.norm(self.waypoint - grip) > ALIGN_XY:
             action = _move(self.waypoint - grip, OPEN)
         else:

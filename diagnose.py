@@ -18,9 +18,10 @@ markdown tables:
    margin is that of its first-order term -grad_a Q(s, a_D) . (pi(s) - a_D), and the cosine between
    grad_a Q and pi(s) - a_D. A share near 1 with a cosine near 0 says the filter decides by the slope
    of Q along the actor's small fitting error, whose direction is unrelated to the critic's: a coin flip.
-   Table 2b splits the demos by whether they reach their goal: the margin and what the paper's filter
-   and the run's own (its --qfilter-margin) keep on each, i.e. whether the filter drops the actions of
-   an imperfect demonstrator's failed demos more than those of its successful ones (claim 3).
+   Table 2b splits the demos by whether they reach their goal, and the failed ones' rows into those before
+   and after they give up (demos.py --success-rate): the margin and what the paper's filter and the run's
+   own (its --qfilter-margin) keep on each, i.e. whether the filter drops an imperfect demonstrator's bad
+   actions more than its good ones (claim 3).
 3. The actor's two gradients on training minibatches, as the update computes them: the norm of
    lambda1 * grad(-J + action L2) (the RL term) and of lambda2 * grad L_BC (the Q-filter applied), and
    the cosine between them: how much the critic's gradient moves the actor next to cloning, and
@@ -131,10 +132,19 @@ def qfilter_table(bins: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def give_up_rows(actions: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """(episodes, T) mask of the rows where a demo that fails has given up: the trailing run of
+    demos.GIVE_UP actions (standing still, gripper open) that ends it, as demos.ImperfectDemonstrator does."""
+    still = np.all(actions == demos.GIVE_UP, axis=-1)
+    trailing = np.flip(np.cumprod(np.flip(still, axis=1), axis=1), axis=1).astype(bool)
+    return trailing & ~success[:, None]
+
+
 def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
-    """Table 2b: the margin and what the filters keep on the demos that reach their goal and on those that do
-    not. The run's own filter is its margin k times sigma_D (the RMS Bellman error on the demo rows, which
-    Agent.q_filter takes per minibatch and this pools over table 1's), all rows with --no-qfilter."""
+    """Table 2b: the margin and what the filters keep on the demos that reach their goal, on the rows of
+    those that do not before they give up, and on their give-up rows (the bad actions claim 3's filter
+    exists to drop). The run's own filter is its margin k times sigma_D (the RMS Bellman error on the demo
+    rows, which Agent.q_filter takes per minibatch and this pools over table 1's), all rows with --no-qfilter."""
     x, a = demo_rows(run)
     with torch.no_grad():
         q_demo, q_pi = run.agent.critic(x, a), run.agent.critic(x, run.agent.actor(x))
@@ -143,18 +153,21 @@ def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
     paper = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(shape)
     own = oe.q_filter_mask(q_demo, q_pi, cfg.qfilter_margin * sigma_demo).numpy().reshape(shape) \
         if cfg.qfilter else np.ones(shape, dtype=bool)
-    success = run.demos.success
-    return {name: {"episodes": int(m.sum()), "margin": margin[m].mean(), "paper": paper[m].mean(), "own": own[m].mean()}
-            for name, m in (("reach their goal", success), ("do not", ~success)) if m.any()}
+    success = np.broadcast_to(run.demos.success[:, None], shape)
+    gave_up = give_up_rows(run.demos.u, run.demos.success)
+    groups = (("reach their goal", success), ("do not: rows before they give up", ~success & ~gave_up),
+              ("do not: their give-up rows (still, gripper open)", gave_up))
+    return {name: {"episodes": int(m.any(axis=1).sum()), "rows": int(m.sum()), "margin": margin[m].mean(),
+                   "paper": paper[m].mean(), "own": own[m].mean()} for name, m in groups if m.any()}
 
 
 def outcome_table(groups: dict, run: oe.Run, sigma_demo: float) -> str:
     cfg = run.cfg
     own = (f"k sigma_D = {cfg.qfilter_margin} x {sigma_demo:.3f}" if cfg.qfilter_margin else "the paper's") \
         if cfg.qfilter else "none: --no-qfilter"
-    lines = [f"| demos that | episodes | mean Q(s,a_D) - Q(s,pi(s)) | the paper's filter keeps "
-             f"| this run's filter keeps (margin {own}) |", "|---|---:|---:|---:|---:|"]
-    lines += [f"| {name} | {g['episodes']} | {g['margin']:+.3f} | {g['paper']:.2f} | {g['own']:.2f} |"
+    lines = [f"| demos that | episodes | rows | mean Q(s,a_D) - Q(s,pi(s)) | the paper's filter keeps "
+             f"| this run's filter keeps (margin {own}) |", "|---|---:|---:|---:|---:|---:|"]
+    lines += [f"| {name} | {g['episodes']} | {g['rows']} | {g['margin']:+.3f} | {g['paper']:.2f} | {g['own']:.2f} |"
               for name, g in groups.items()]
     return "\n".join(lines)
 

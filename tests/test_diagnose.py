@@ -209,10 +209,11 @@ def test_table_2b_splits_the_filters_verdicts_by_whether_each_demo_reaches_its_g
     run = diagnose.restore(runs["oe"])
     run.demos.success[:] = [True, False, True]                  # as an imperfect demonstrator's file would say
     groups = diagnose.qfilter_by_outcome(run, sigma_demo=0.5)
-    assert [g["episodes"] for g in groups.values()] == [2, 1]
+    assert [g["episodes"] for g in groups.values()] == [2, 1]   # no give-up rows: the failed demo never stops
     T = run.demos.u.shape[1]
+    assert [g["rows"] for g in groups.values()] == [2 * T, T]
     overall = np.mean([b["kept"] for b in diagnose.qfilter_along_demos(run, T)])    # table 2, one bin per step
-    kept = sum(g["paper"] * g["episodes"] for g in groups.values()) / 3
+    kept = sum(g["paper"] * g["rows"] for g in groups.values()) / (3 * T)
     assert kept == pytest.approx(overall)                       # the paper's filter, as table 2 has it
     assert all(g["own"] == g["paper"] for g in groups.values())  # the paper's form: no margin
     run.cfg = dataclasses.replace(run.cfg, qfilter_margin=1e6)   # a margin no value gap can pass
@@ -220,3 +221,17 @@ def test_table_2b_splits_the_filters_verdicts_by_whether_each_demo_reaches_its_g
     run.cfg = dataclasses.replace(run.cfg, qfilter=False)
     assert all(g["own"] == 1.0 for g in diagnose.qfilter_by_outcome(run, 0.5).values())
     assert "this run's filter keeps (margin none: --no-qfilter)" in diagnose.outcome_table(groups, run, 0.5)
+
+
+def test_table_2b_takes_a_failed_demos_trailing_still_open_actions_as_its_give_up_rows(runs):
+    """The rows claim 3's filter exists to drop: where a demonstrator that fails has given up (demos.GIVE_UP to the
+    end of the episode), apart from the same demo's rows before, and from a successful demo that stands still."""
+    run = diagnose.restore(runs["oe"])
+    run.demos.success[:] = [True, False, True]
+    T = run.demos.u.shape[1]
+    run.demos.u[:, -4:] = demos.GIVE_UP                           # every demo still and open for its last 4 steps
+    run.demos.u[1, -6] = demos.GIVE_UP                            # ... and once before, not part of the trailing run
+    assert diagnose.give_up_rows(run.demos.u, run.demos.success).sum(axis=1).tolist() == [0, 4, 0]
+    groups = diagnose.qfilter_by_outcome(run, sigma_demo=0.5)
+    assert [(g["episodes"], g["rows"]) for g in groups.values()] == [(2, 2 * T), (1, T - 4), (1, 4)]
+    assert "their give-up rows" in diagnose.outcome_table(groups, run, 0.5)
