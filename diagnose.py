@@ -147,9 +147,11 @@ def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
     rows, which Agent.q_filter takes per minibatch and this pools over table 1's), all rows with --no-qfilter."""
     x, a = demo_rows(run)
     with torch.no_grad():
-        q_demo, q_pi = run.agent.critic(x, a), run.agent.critic(x, run.agent.actor(x))
+        pi = run.agent.actor(x)
+        q_demo, q_pi = run.agent.critic(x, a), run.agent.critic(x, pi)
     shape, cfg = run.demos.u.shape[:2], run.cfg
     margin = (q_demo - q_pi).numpy().reshape(shape)
+    bc_err = (pi - a).square().sum(-1).numpy().reshape(shape)
     paper = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(shape)
     own = oe.q_filter_mask(q_demo, q_pi, cfg.qfilter_margin * sigma_demo).numpy().reshape(shape) \
         if cfg.qfilter else np.ones(shape, dtype=bool)
@@ -158,17 +160,18 @@ def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
     groups = (("reach their goal", success), ("do not: rows before they give up", ~success & ~gave_up),
               ("do not: their give-up rows (still, gripper open)", gave_up))
     return {name: {"episodes": int(m.any(axis=1).sum()), "rows": int(m.sum()), "margin": margin[m].mean(),
-                   "paper": paper[m].mean(), "own": own[m].mean()} for name, m in groups if m.any()}
+                   "bc_error": bc_err[m].mean(), "paper": paper[m].mean(), "own": own[m].mean()}
+            for name, m in groups if m.any()}
 
 
 def outcome_table(groups: dict, run: oe.Run, sigma_demo: float) -> str:
     cfg = run.cfg
     own = (f"k sigma_D = {cfg.qfilter_margin} x {sigma_demo:.3f}" if cfg.qfilter_margin else "the paper's") \
         if cfg.qfilter else "none: --no-qfilter"
-    lines = [f"| demos that | episodes | rows | mean Q(s,a_D) - Q(s,pi(s)) | the paper's filter keeps "
-             f"| this run's filter keeps (margin {own}) |", "|---|---:|---:|---:|---:|---:|"]
-    lines += [f"| {name} | {g['episodes']} | {g['rows']} | {g['margin']:+.3f} | {g['paper']:.2f} | {g['own']:.2f} |"
-              for name, g in groups.items()]
+    lines = [f"| demos that | episodes | rows | mean Q(s,a_D) - Q(s,pi(s)) | mean \\|\\|pi(s) - a_D\\|\\|^2 "
+             f"| the paper's filter keeps | this run's filter keeps (margin {own}) |", "|---|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {name} | {g['episodes']} | {g['rows']} | {g['margin']:+.3f} | {g['bc_error']:.4f} | {g['paper']:.2f} "
+              f"| {g['own']:.2f} |" for name, g in groups.items()]
     return "\n".join(lines)
 
 
