@@ -235,3 +235,60 @@ def test_table_2b_takes_a_failed_demos_trailing_still_open_actions_as_its_give_u
     groups = diagnose.qfilter_by_outcome(run, sigma_demo=0.5)
     assert [(g["episodes"], g["rows"]) for g in groups.values()] == [(2, 2 * T), (1, T - 4), (1, 4)]
     assert "their give-up rows" in diagnose.outcome_table(groups, run, 0.5)
+
+
+def test_the_margin_sweep_keeps_what_the_paper_filter_keeps_at_0_and_every_row_at_a_wide_margin(runs):
+    """results/stack2_giveups/margins.py: at m = 0 the share of rows kept is table 2b's paper's filter, per group;
+    a margin wider than any value gap keeps them all; a group with no rows is left out."""
+    margins = results_script("stack2_giveups", "margins")
+    run = diagnose.restore(runs["oe"])
+    run.demos.success[:] = [True, False, True]
+    run.demos.u[1, -4:] = demos.GIVE_UP
+    groups = margins.margins_by_group(run)
+    assert [len(m) for m in groups.values()] == [2 * run.dims["T"], 4]
+    paper = diagnose.qfilter_by_outcome(run, sigma_demo=0.5)
+    assert np.mean(groups["successful demos"] > 0) == pytest.approx(paper["reach their goal"]["paper"])
+    lines = margins.table({"ckpt": groups}, [0.0, 1e6]).splitlines()[2:]
+    assert [line.rsplit("|", 2)[-2].strip() for line in lines] == ["1.00", "1.00"]
+    run.demos.success[:] = True
+    assert list(margins.margins_by_group(run)) == ["successful demos"]
+
+
+def test_the_endings_sort_failures_into_give_ups_still_closed_and_moving_and_the_play_is_oe_plays(runs, tmp_path):
+    """results/stack2_giveups/give_ups.py: a failure whose gripper stays within STILL_DISTANCE over the last
+    STILL_STEPS steps with its gripper action open is a give-up; a checkpoint's episodes are `oe.py --play`'s."""
+    give_ups = results_script("stack2_giveups", "give_ups")
+    T, L = 30, give_ups.STILL_STEPS
+    grip = np.zeros((4, T + 1, 3))
+    grip[:, :T - L] = np.linspace(0, 1, T - L)[:, None]             # every episode moves at first ...
+    grip[:, T - L:] = 1.0
+    grip[3, T - L:, 0] = np.linspace(1, 2, L + 1)                   # ... episode 3 goes on moving
+    actions = np.zeros((4, T, 4))
+    actions[[0, 1], :, 3] = demos.OPEN                              # 0, 1 open; 2 closed
+    shares = give_ups.endings(grip, actions, np.array([1.0, 0.0, 0.0, 0.0]))
+    assert [shares[k] for k in ("success", "fail, still, open", "fail, still, closed", "fail, moving")] \
+        == [0.25, 0.25, 0.25, 0.25]
+    played = cli.play(runs["oe"], {"test_episodes": 2, "seed": give_ups.TEST_SEED})["success"]
+    assert give_ups.play_endings(runs["oe"], 2, target_policy=False)["success"] == played
+
+
+def test_the_successes_file_keeps_a_demo_files_successful_episodes_and_overwrites_nothing(tmp_path):
+    """results/stack2_giveups/successes.py: the successful episodes of a demo file, loadable as demos, the
+    source's meta kept; an existing output, a file that is no demo file or has no success is one line."""
+    successes = results_script("stack2_giveups", "successes")
+    source, out = str(tmp_path / "some.npz"), str(tmp_path / "ok.npz")
+    demos.save(source, *demos.record("FetchPickAndPlace-v4", 4, seed=5, keep_failures=True,
+                                     imperfect=demos.Imperfections(success_rate=0.5)))
+    with np.load(source) as d:
+        wins = int(d["success"].sum())
+        kept_rows = d["actions"][d["success"].astype(bool)]
+    assert 0 < wins < 4, "the seed gives a mix of successes and failures"
+    assert successes.main([source, out]) == 0
+    run = oe.Run(oe.Config(env="FetchPickAndPlace", demos="none"))
+    loaded = demo_file.load(out, oe.env_id("FetchPickAndPlace"), run.dims)
+    assert loaded.success.all() and len(loaded.u) == wins and np.array_equal(loaded.u, kept_rows)
+    assert loaded.meta["seed"] == 5 and "successful episodes" in loaded.meta["subset_of"]
+    before = os.path.getmtime(out)
+    assert cli.cli(successes.main, [source, out]) == 2 and os.path.getmtime(out) == before
+    (tmp_path / "junk.npz").write_text("not a zip")
+    assert cli.cli(successes.main, [str(tmp_path / "junk.npz"), str(tmp_path / "x.npz")]) == 2

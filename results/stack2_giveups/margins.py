@@ -20,9 +20,9 @@ import oe  # noqa: E402
 QUANTILES = (5, 25, 50, 75, 95)
 
 
-def margins_by_group(path: str) -> dict:
-    """The margin of every successful demo row and of every give-up row, on path's networks."""
-    run = diagnose.restore(path)
+def margins_by_group(run: oe.Run) -> dict:
+    """The margin of every successful demo row and of every give-up row (groups with no rows left out),
+    on the run's networks."""
     x, a = diagnose.demo_rows(run)
     with torch.no_grad():
         margin = (run.agent.critic(x, a) - run.agent.critic(x, run.agent.actor(x))).numpy()
@@ -30,7 +30,8 @@ def margins_by_group(path: str) -> dict:
     margin = margin.reshape(shape)
     success = np.broadcast_to(run.demos.success[:, None].astype(bool), shape)
     gave_up = diagnose.give_up_rows(run.demos.u, run.demos.success)
-    return {"successful demos": margin[success], "give-up rows": margin[gave_up]}
+    groups = {"successful demos": margin[success], "give-up rows": margin[gave_up]}
+    return {name: m for name, m in groups.items() if m.size}
 
 
 def table(rows: dict, margins: list) -> str:
@@ -50,7 +51,7 @@ def main(argv=None) -> int:
     p.add_argument("checkpoints", nargs="+")
     p.add_argument("--margins", type=float, nargs="+", default=[0, 0.005, 0.01, 0.02, 0.05, 0.1])
     args = p.parse_args(argv)
-    print(table({path: margins_by_group(path) for path in args.checkpoints}, args.margins))
+    print(table({path: margins_by_group(diagnose.restore(path)) for path in args.checkpoints}, args.margins))
     return 0
 
 

@@ -11,7 +11,9 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+import cli  # noqa: E402
 import demo_file  # noqa: E402
+import oe  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -21,11 +23,16 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     source, out = args.source, args.out
     if os.path.exists(out):
-        raise SystemExit(f"{out} exists; not overwritten")
-    with np.load(source) as d:
-        meta = json.loads(str(d["meta"]))
-        keep = d["success"].astype(bool)
-        arrays = {k: d[k][keep] for k in d.files if k != "meta"}
+        raise oe.UsageError(f"{out} exists; not overwritten")
+    try:
+        with np.load(source) as d:
+            meta = json.loads(str(d["meta"]))
+            keep = d["success"].astype(bool)
+            arrays = {k: d[k][keep] for k in d.files if k != "meta"}
+    except (OSError, KeyError, ValueError) as e:
+        raise oe.UsageError(f"{source} is not a demo file: {e}") from None
+    if not keep.any():
+        raise oe.UsageError(f"{source} has no successful episode")
     meta.update(attempts=int(keep.sum()), demonstrator_success_rate=1.0,
                 subset_of=f"{os.path.basename(source)}: its {int(keep.sum())} successful episodes of {len(keep)}")
     demo_file.save(out, arrays, meta)
@@ -34,4 +41,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.cli(main))
