@@ -245,9 +245,12 @@ def test_the_margin_sweep_keeps_what_the_paper_filter_keeps_at_0_and_every_row_a
     run.demos.success[:] = [True, False, True]
     run.demos.u[1, -4:] = demos.GIVE_UP
     groups = margins.margins_by_group(run)
-    assert [len(m) for m in groups.values()] == [2 * run.dims["T"], 4]
+    assert [len(g["margin"]) for g in groups.values()] == [2 * run.dims["T"], 4]
     paper = diagnose.qfilter_by_outcome(run, sigma_demo=0.5)
-    assert np.mean(groups["successful demos"] > 0) == pytest.approx(paper["reach their goal"]["paper"])
+    assert np.mean(groups["successful demos"]["margin"] > 0) == pytest.approx(paper["reach their goal"]["paper"])
+    run.demos.g[:] = run.demos.ag[:, -1:]                          # every demo's goal its final achieved goal
+    assert np.allclose(margins.margins_by_group(run, relabelled=True)["give-up rows"]["q_demo"],
+                       margins.margins_by_group(run)["give-up rows"]["q_demo"])
     lines = margins.table({"ckpt": groups}, [0.0, 1e6]).splitlines()[2:]
     assert [line.rsplit("|", 2)[-2].strip() for line in lines] == ["1.00", "1.00"]
     run.demos.success[:] = True
