@@ -273,6 +273,7 @@ def test_the_endings_sort_failures_into_give_ups_still_closed_and_moving_and_the
         == [0.25, 0.25, 0.25, 0.25]
     played = cli.play(runs["oe"], {"test_episodes": 2, "seed": give_ups.TEST_SEED})["success"]
     assert give_ups.play_endings(runs["oe"], 2, target_policy=False)["success"] == played
+    assert cli.cli(give_ups.main, ["--demos", str(tmp_path / "none.npz")]) == 2
 
 
 def test_the_successes_file_keeps_a_demo_files_successful_episodes_and_overwrites_nothing(tmp_path):

@@ -71,8 +71,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     rows = {}
     if args.demos:
-        d = np.load(args.demos)
-        rows[f"the demos ({args.demos})"] = endings(d["obs"][:, :, GRIP_POS], d["actions"], d["success"])
+        try:
+            with np.load(args.demos) as d:
+                rows[f"the demos ({args.demos})"] = endings(d["obs"][:, :, GRIP_POS], d["actions"], d["success"])
+        except (OSError, KeyError, ValueError) as e:
+            raise oe.UsageError(f"--demos {args.demos}: not a demo file ({e}); '' for none") from None
     for path in args.checkpoints:
         name = f"{path}{' (target policy)' if args.target_policy else ''}"
         rows[name] = play_endings(path, args.test_episodes, args.target_policy)
