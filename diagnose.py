@@ -92,11 +92,12 @@ def bellman_table(errors: dict) -> str:
     return "\n".join(lines)
 
 
-def demo_rows(run: oe.Run) -> tuple[torch.Tensor, torch.Tensor]:
-    """Every demo step as the networks see it, each with its demo's own goal: inputs (E*T, o+g), a_D (E*T, |A|)."""
+def demo_rows(run: oe.Run, goals: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every demo step as the networks see it, each with its demo's own goal (or goals, (E*T, |g|), in its
+    place): inputs (E*T, o+g), a_D (E*T, |A|)."""
     demos, agent = run.demos, run.agent
     E, T = demos.u.shape[:2]
-    x = agent.inputs(demos.o[:, :T].reshape(E * T, -1), demos.g.reshape(E * T, -1))
+    x = agent.inputs(demos.o[:, :T].reshape(E * T, -1), demos.g.reshape(E * T, -1) if goals is None else goals)
     return x, torch.from_numpy(np.asarray(demos.u, np.float32).reshape(E * T, -1))
 
 
@@ -140,6 +141,19 @@ def give_up_rows(actions: np.ndarray, success: np.ndarray) -> np.ndarray:
     return trailing & ~success[:, None]
 
 
+SUCCEEDED, BEFORE_GIVING_UP, GAVE_UP = ("reach their goal", "do not: rows before they give up",
+                                       "do not: their give-up rows (still, gripper open)")
+
+
+def outcome_masks(demos) -> dict:
+    """Table 2b's groups of demo rows, each an (episodes, T) mask: the demos that reach their goal, the rows
+    of those that do not before they give up, and their give-up rows."""
+    shape = demos.u.shape[:2]
+    success = np.broadcast_to(demos.success[:, None].astype(bool), shape)
+    gave_up = give_up_rows(demos.u, demos.success)
+    return {SUCCEEDED: success, BEFORE_GIVING_UP: ~success & ~gave_up, GAVE_UP: gave_up}
+
+
 def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
     """Table 2b: the margin and what the filters keep on the demos that reach their goal, on the rows of
     those that do not before they give up, and on their give-up rows (the bad actions claim 3's filter
@@ -155,13 +169,9 @@ def qfilter_by_outcome(run: oe.Run, sigma_demo: float) -> dict:
     paper = oe.q_filter_mask(q_demo, q_pi).numpy().reshape(shape)
     own = oe.q_filter_mask(q_demo, q_pi, cfg.qfilter_margin * sigma_demo).numpy().reshape(shape) \
         if cfg.qfilter else np.ones(shape, dtype=bool)
-    success = np.broadcast_to(run.demos.success[:, None], shape)
-    gave_up = give_up_rows(run.demos.u, run.demos.success)
-    groups = (("reach their goal", success), ("do not: rows before they give up", ~success & ~gave_up),
-              ("do not: their give-up rows (still, gripper open)", gave_up))
     return {name: {"episodes": int(m.any(axis=1).sum()), "rows": int(m.sum()), "margin": margin[m].mean(),
                    "bc_error": bc_err[m].mean(), "paper": paper[m].mean(), "own": own[m].mean()}
-            for name, m in groups if m.any()}
+            for name, m in outcome_masks(run.demos).items() if m.any()}
 
 
 def outcome_table(groups: dict, run: oe.Run, sigma_demo: float) -> str:

@@ -25,18 +25,15 @@ QUANTILES = (5, 25, 50, 75, 95)
 def margins_by_group(run: oe.Run, relabelled: bool = False) -> dict:
     """Q(s, a_D) and the margin of every successful demo row and of every give-up row (groups with no rows
     left out), on the run's networks; relabelled: each row's goal is its demo's final achieved goal."""
-    x, a = diagnose.demo_rows(run)
     shape = run.demos.u.shape[:2]
-    if relabelled:
-        final = np.repeat(run.demos.ag[:, -1], shape[1], axis=0)
-        x = run.agent.inputs(run.demos.o[:, :shape[1]].reshape(shape[0] * shape[1], -1), final)
+    final = np.repeat(run.demos.ag[:, -1], shape[1], axis=0) if relabelled else None
+    x, a = diagnose.demo_rows(run, final)
     with torch.no_grad():
         q_demo = run.agent.critic(x, a)
         margin = (q_demo - run.agent.critic(x, run.agent.actor(x))).numpy().reshape(shape)
     q_demo = q_demo.numpy().reshape(shape)
-    success = np.broadcast_to(run.demos.success[:, None].astype(bool), shape)
-    gave_up = diagnose.give_up_rows(run.demos.u, run.demos.success)
-    groups = {"successful demos": success, "give-up rows": gave_up}
+    masks = diagnose.outcome_masks(run.demos)
+    groups = {"successful demos": masks[diagnose.SUCCEEDED], "give-up rows": masks[diagnose.GAVE_UP]}
     return {name: {"q_demo": q_demo[m], "margin": margin[m]} for name, m in groups.items() if m.any()}
 
 
