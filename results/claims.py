@@ -45,6 +45,14 @@ ROWS = [
      "results/README.md#imperfect-demonstrations"),
     ("3. beats the demonstrator", "FetchStack2, imperfect demos", "stack2_imperfect/oe", ("demonstrator", 0.49),
      "results/README.md#stacking-from-imperfect-demos"),
+    ("3. beats the demonstrator", "FetchStack2, give-up demos, 300k, the paper's form", "stack2_giveups/oe",
+     ("demonstrator", 0.61), "results/stack2_giveups/README.md"),
+    ("3. beats the demonstrator", "FetchStack2, give-up demos, 300k, margin 1 + lr 3e-4 + decay + target noise "
+     "(beyond the paper), target policy", "stack2_giveups/margin1-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY,
+     ("demonstrator", 0.61), "results/stack2_giveups/README.md"),
+    ("3. (the Q-filter's part)", "FetchStack2, give-up demos, 300k, the same without the filter, target policy",
+     "stack2_giveups/no-qfilter-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY, ("demonstrator", 0.61),
+     "results/stack2_giveups/README.md"),
     ("Q-filter ablation", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/no-qfilter",
      "results/README.md#imperfect-demonstrations"),
     ("Q-filter ablation", "FetchStack2, perfect demos", "stack2/oe", "stack2/no-qfilter", "results/README.md#stacking"),
@@ -84,7 +92,7 @@ def row(claim, task, a, b, link) -> str:
     if isinstance(b, tuple):
         label, level = b
         point, lo, hi = plot_results.bootstrap_ci([fa])
-        return (f"| {claim} | {task} | `{a}` ({len(fa)} seeds) vs the {label} ({level:.2f}) | "
+        return (f"| {claim} | {task} | `{a}` ({len(fa)} seed{'s' * (len(fa) != 1)}) vs the {label} ({level:.2f}) | "
                 f"{point:.2f} [{lo:.2f}, {hi:.2f}] vs {level:.2f} | [details]({link}) |")
     fb = plot_results.final_success(runs(b))
     point, lo, hi = plot_results.bootstrap_ci([fa, fb])
