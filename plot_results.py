@@ -200,6 +200,16 @@ def window_mean(rows: list, column: str, steps: int, window: int = WINDOW) -> fl
     return sum(float(v) for v in upto) / window
 
 
+def best_window(rows, column: str) -> str:
+    """The highest WINDOW-evaluation mean of `column` over the run and the env steps where it ends."""
+    if any(r.get(column) in ("", "nan", None) for r in rows) or len(rows) < WINDOW:
+        return "-"
+    s = [float(r[column]) for r in rows]
+    means = [sum(s[i - WINDOW:i]) / WINDOW for i in range(WINDOW, len(s) + 1)]
+    i = max(range(len(means)), key=means.__getitem__)
+    return f"{means[i]:.2f} ({int(rows[i + WINDOW - 1]['env_steps']) // 1000}k)"
+
+
 def shown(x: float | None) -> str:
     """A table cell: the figure to 2 decimals, '-' where there is none (window_mean's None)."""
     return "-" if x is None else f"{x:.2f}"

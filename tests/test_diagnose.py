@@ -296,3 +296,26 @@ def test_the_successes_file_keeps_a_demo_files_successful_episodes_and_overwrite
     assert cli.cli(successes.main, [source, out]) == 2 and os.path.getmtime(out) == before
     (tmp_path / "junk.npz").write_text("not a zip")
     assert cli.cli(successes.main, [str(tmp_path / "junk.npz"), str(tmp_path / "x.npz")]) == 2
+
+
+def test_the_campaign_index_gives_each_runs_own_flags_how_far_it_got_and_whether_it_finished(tmp_path, monkeypatch):
+    arms = results_script("stack_search", "arms")
+    runs = {"oe/seed0": ("", "wall:    812 s"),
+            "no-qfilter/seed0": (" --no-qfilter", "wall:    IN FLIGHT since 2026-12-21T01:30:29Z, 60 s so far"),
+            "no-qfilter/seed1": (" --no-qfilter", "wall:    IN FLIGHT when lost (since 2026-12-18T19:18:58Z, 10 s)")}
+    for path, (flags, wall) in runs.items():
+        (tmp_path / "group" / path).parent.mkdir(parents=True, exist_ok=True)
+        seed = path[-1]
+        (tmp_path / "group" / f"{path}.txt").write_text(
+            f"command: python oe.py --env FetchStack2 --demos /root/x/demos/d.npz{flags} --seed {seed} --no-progress\n"
+            f"commit:  abc1234\n{wall}\n")
+        (tmp_path / "group" / f"{path}.csv").write_text(
+            "epoch,env_steps,test_success,test_success_target\n"
+            + "".join(f"{i},{1000 * i},{0.1 * i:.1f},\n" for i in range(1, 7)))
+    monkeypatch.setattr(arms, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(arms, "FOLDERS", {"group": "a test"})
+    table = arms.folder_table("group")
+    assert "every run `--env FetchStack2 --demos demos/d.npz` plus its flags" in table
+    assert "| `oe` | `-` | 0 | 6,000 | 0.40 / - | 0.40 (6k) | - | abc1234 |  |" in table
+    assert "| `no-qfilter` | `--no-qfilter` | 0 | 6,000 |" in table and table.count("| in flight |") == 1
+    assert table.count("| lost |") == 1

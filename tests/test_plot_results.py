@@ -112,6 +112,14 @@ def test_a_window_mean_averages_the_evaluations_ending_at_a_mark_and_only_once_t
     assert plot_results.window_mean(rows, "test_success_target", 6000) is None   # not logged
 
 
+def test_the_best_window_is_the_highest_5_evaluation_mean_and_where_it_ends():
+    rows = [{"env_steps": str(1000 * (i + 1)), "test_success": str(v), "test_success_target": "nan"}
+            for i, v in enumerate([0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 0.0])]
+    assert plot_results.best_window(rows, "test_success") == "0.60 (6k)"          # 0.2 ... 1.0, ending at 6k
+    assert plot_results.best_window(rows, "test_success_target") == "-"           # not logged
+    assert plot_results.best_window(rows[:4], "test_success") == "-"              # fewer than 5 evaluations
+
+
 def test_smoothing_averages_each_seeds_last_evaluations_and_must_be_at_least_one(tmp_path):
     assert np.allclose(plot_results.smoothed([0, 1, 1, 0, 1], 2), [0, 0.5, 1, 0.5, 0.5])
     assert np.allclose(plot_results.smoothed([0.2, 0.4], 1), [0.2, 0.4])

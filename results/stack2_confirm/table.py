@@ -22,17 +22,7 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "margin1-lra3e-4-wd0.1-tnoise0.2": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
     "oe": "(the paper's form: defaults)",
 }
-WINDOW, MARKS = plot_results.WINDOW, (300_000, 500_000, 1_000_000)
-
-
-def best_window(rows, column: str) -> str:
-    """The highest WINDOW-evaluation mean of `column` over the run and the env steps where it ends."""
-    if any(r.get(column) in ("", "nan", None) for r in rows) or len(rows) < WINDOW:
-        return "-"
-    s = [float(r[column]) for r in rows]
-    means = [sum(s[i - WINDOW:i]) / WINDOW for i in range(WINDOW, len(s) + 1)]
-    i = max(range(len(means)), key=means.__getitem__)
-    return f"{means[i]:.2f} ({int(rows[i + WINDOW - 1]['env_steps']) // 1000}k)"
+MARKS = (300_000, 500_000, 1_000_000)
 
 
 def table() -> str:
@@ -51,8 +41,8 @@ def table() -> str:
         for seed, rows in runs.items():
             actor, target = (" / ".join(plot_results.shown(plot_results.window_mean(rows, column, m))
                                         for m in MARKS) for column in ("test_success", "test_success_target"))
-            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {best_window(rows, 'test_success')} | {target} "
-                         f"| {best_window(rows, 'test_success_target')} | {int(rows[-1]['env_steps']):,} |")
+            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {plot_results.best_window(rows, 'test_success')} | {target} "
+                         f"| {plot_results.best_window(rows, 'test_success_target')} | {int(rows[-1]['env_steps']):,} |")
         reached = [m for m in MARKS if all(int(r[-1]["env_steps"]) >= m for r in runs.values())]
         if reached:
             m = reached[-1]
