@@ -188,17 +188,21 @@ def checkpoint_for(path: str, given: dict) -> dict:
 
 def play_test_episodes(envs: list, agent, dims: dict, n_episodes: int, rng: np.random.Generator) -> dict:
     """n test episodes of the deterministic policy (no noise, no resets): per episode, success at the
-    last step, the step at which the goal was first met (nan if never), and the achieved and desired
-    goals at the last step (to tell which blocks of a tower were in place)."""
-    success, first, achieved, desired = [], [], [], []
+    last step, the step at which the goal was first met (nan if never), the achieved and desired goals
+    at the last step (to tell which blocks of a tower were in place), and its observations (T + 1) and
+    actions (T) (to tell how it ended: results/stack2_giveups/give_ups.py)."""
+    success, first, achieved, desired, observations, actions = [], [], [], [], [], []
     while len(success) < n_episodes:
         ep, stats = rollout(envs, agent, dims, rng, explore=False)
         success.extend(stats["success"])
         first.extend(stats["first_success"])
         achieved.extend(ep["ag"][:, -1])
         desired.extend(ep["g"][:, -1])
+        observations.extend(ep["o"])
+        actions.extend(ep["u"])
     return {"success": np.asarray(success[:n_episodes], np.float64), "first_success": np.asarray(first[:n_episodes]),
-            "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes])}
+            "final_achieved_goal": np.asarray(achieved[:n_episodes]), "goal": np.asarray(desired[:n_episodes]),
+            "observations": np.asarray(observations[:n_episodes]), "actions": np.asarray(actions[:n_episodes])}
 
 
 def play(path: str, given: dict, target_policy: bool = False) -> dict:

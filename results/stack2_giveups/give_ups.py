@@ -44,14 +44,8 @@ def play_endings(path: str, n_episodes: int, target_policy: bool) -> dict:
                        "seed": TEST_SEED})
     run = oe.Run(cfg)
     cli.load_agent(run, ckpt, path, target_policy)
-    grip, actions, success = [], [], []
-    while len(success) < n_episodes:
-        ep, stats = oe.rollout(run.eval_envs, run.agent, run.dims, run.rng, explore=False)
-        grip.extend(ep["o"][:, :, GRIP_POS])
-        actions.extend(ep["u"])
-        success.extend(stats["success"])
-    return endings(np.asarray(grip[:n_episodes]), np.asarray(actions[:n_episodes]),
-                   np.asarray(success[:n_episodes], np.float64))
+    episodes = cli.play_test_episodes(run.eval_envs, run.agent, run.dims, n_episodes, run.rng)
+    return endings(episodes["observations"][:, :, GRIP_POS], episodes["actions"], episodes["success"])
 
 
 def table(rows: dict) -> str:
