@@ -41,8 +41,10 @@ def table() -> str:
         for seed, rows in runs.items():
             actor, target = (" / ".join(plot_results.shown(plot_results.window_mean(rows, column, m))
                                         for m in MARKS) for column in ("test_success", "test_success_target"))
-            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {plot_results.best_window(rows, 'test_success')} | {target} "
-                         f"| {plot_results.best_window(rows, 'test_success_target')} | {int(rows[-1]['env_steps']):,} |")
+            best_actor, best_target = (plot_results.best_window(rows, c)
+                                       for c in ("test_success", "test_success_target"))
+            lines.append(f"| `{variant}` | `{flags}` | {seed} | {actor} | {best_actor} | {target} "
+                         f"| {best_target} | {int(rows[-1]['env_steps']):,} |")
         reached = [m for m in MARKS if all(int(r[-1]["env_steps"]) >= m for r in runs.values())]
         if reached:
             m = reached[-1]

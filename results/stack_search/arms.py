@@ -86,9 +86,9 @@ def folder_table(folder: str) -> str:
         last = " / ".join(plot_results.shown(plot_results.window_mean(rows, column, steps))
                           for column in ("test_success", "test_success_target"))
         status = run_status(info.get("wall", ""))
-        lines.append(f"| `{variant}` | `{flags}` | {seed} | {steps:,} | {last} | "
-                     f"{plot_results.best_window(rows, 'test_success')} | "
-                     f"{plot_results.best_window(rows, 'test_success_target')} | {info.get('commit', '-')} | {status} |")
+        best_actor, best_target = (plot_results.best_window(rows, c) for c in ("test_success", "test_success_target"))
+        lines.append(f"| `{variant}` | `{flags}` | {seed} | {steps:,} | {last} | {best_actor} | {best_target} | "
+                     f"{info.get('commit', '-')} | {status} |")
     return "\n".join(lines)
 
 
