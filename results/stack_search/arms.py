@@ -31,8 +31,9 @@ NOT_FLAGS = ("--seed", "--no-progress")   # the same for every run: a seed is it
 def flag_groups(command: str) -> list[str]:
     """A seed file's oe.py command as its flags, each with its values ('--lr-actor 3e-4'), paths to the
     repository's demo files shortened to demos/NAME."""
+    tokens = command.split()
     groups = []
-    for token in command.split()[2:]:                       # past "python oe.py"
+    for token in tokens[tokens.index("oe.py") + 1:] if "oe.py" in tokens else []:   # past the launcher
         if "/demos/" in token:
             token = "demos/" + token.rsplit("/demos/", 1)[1]
         token = re.sub(r"^/(root|home/[^/]+)/", "~/", token)   # a home directory's files, the same on any machine
