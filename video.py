@@ -47,18 +47,23 @@ def bordered(frames: list, success: bool) -> list:
 
 def record_episodes(env, new_policy, episodes: int, seed: int, progress: bool = True) -> tuple[list, list]:
     """Frames (with borders) and success of `episodes` episodes in env (render_mode rgb_array), each
-    acted by a fresh policy = new_policy(), policy(obs) -> action; resets seeded seed, seed + 1, ..."""
+    acted by a fresh policy = new_policy(), policy(obs) -> action; resets seeded seed, seed + 1, ...
+    Closes env at the end: a GL context left to the garbage collector is freed at interpreter exit,
+    after mujoco's EGL module is torn down, which prints a traceback."""
     from tqdm import tqdm
     frames, successes = [], []
-    for e in tqdm(range(episodes), desc="rendering episodes", disable=not progress, leave=False):
-        obs, _ = env.reset(seed=seed + e)
-        policy = new_policy()
-        episode, info = [env.render()], {"is_success": 0.0}
-        for _ in range(env.spec.max_episode_steps):
-            obs, _, _, _, info = env.step(policy(obs))
-            episode.append(env.render())
-        successes.append(bool(info["is_success"]))
-        frames += bordered(episode, successes[-1])
+    try:
+        for e in tqdm(range(episodes), desc="rendering episodes", disable=not progress, leave=False):
+            obs, _ = env.reset(seed=seed + e)
+            policy = new_policy()
+            episode, info = [env.render()], {"is_success": 0.0}
+            for _ in range(env.spec.max_episode_steps):
+                obs, _, _, _, info = env.step(policy(obs))
+                episode.append(env.render())
+            successes.append(bool(info["is_success"]))
+            frames += bordered(episode, successes[-1])
+    finally:
+        env.close()
     return frames, successes
 
 

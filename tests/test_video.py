@@ -60,6 +60,15 @@ def test_a_video_of_a_stacking_policy_renders_offscreen_with_mujoco_gl_unset(tmp
     assert frames.shape[0] == oe_horizon("FetchStack1") + 1 and frames[0].std() > 0    # a picture, not a blank
 
 
+def test_a_stacking_demonstrator_video_exits_without_a_teardown_traceback(tmp_path):
+    """FetchStack's mujoco.Renderer must be closed before exit: freed by the garbage collector after mujoco's
+    EGL module is gone, it printed two 'Exception ignored' tracebacks under a successful run."""
+    out = run("demos.py", "--env", "FetchStack1", "--episodes", "1", "--video", str(tmp_path / "d.gif"),
+              cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "Traceback" not in out.stderr, out.stderr
+
+
 def test_the_border_is_green_for_success_and_red_for_failure():
     frame = np.zeros((20, 20, 3), np.uint8)
     ok, = video.bordered([frame], success=True)
