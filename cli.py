@@ -81,7 +81,7 @@ def method_name(cfg: Config) -> str:
         (f"-wd{cfg.actor_weight_decay:g}" if cfg.actor_weight_decay else "") + \
         ("-goalrel" if cfg.goal_relative else "") + (f"-si{cfg.self_imitation}" if cfg.self_imitation else "")
     if cfg.bc_only:
-        return "bc" + tweaks
+        return "bc" + tweaks + ("-demohindsight" if cfg.demo_hindsight else "")
     if not cfg.uses_demos:
         dqn = env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip     # DQNAgent learns it
         if cfg.her:
@@ -92,7 +92,7 @@ def method_name(cfg: Config) -> str:
         (f"-qmargin{cfg.qfilter_margin:g}" if cfg.qfilter_margin else "") + \
         (f"-bchalf{cfg.bc_half_life}" if cfg.bc_half_life else "") + \
         (f"-tnoise{cfg.target_noise:g}" if cfg.target_noise else "") + ("-normdemos" if cfg.norm_demos_only else "") + \
-        tweaks
+        tweaks + ("-demohindsight" if cfg.demo_hindsight else "")
 
 
 def config_from_args(given: dict) -> Config:
@@ -118,7 +118,8 @@ def config_from_args(given: dict) -> Config:
         raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
     if not cfg.uses_demos:
         demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept",
-                                        "qfilter_margin", "bc_half_life", "self_imitation", "norm_demos_only")
+                                        "qfilter_margin", "bc_half_life", "self_imitation", "norm_demos_only",
+                                        "demo_hindsight")
                       if n in given]
         if demo_flags:
             raise UsageError(f"--{demo_flags[0].replace('_', '-')} needs demonstrations, but --demos is none")
@@ -141,7 +142,8 @@ def config_from_args(given: dict) -> Config:
     if cfg.bc_only:
         if not cfg.uses_demos:
             raise UsageError("--bc-only needs demonstrations, but --demos is none")
-        clash = [n for n in ("qfilter", "resets", "her_strategy") if n in given] + (["no-bc"] if not cfg.bc else [])
+        clash = [n for n in ("qfilter", "resets") if n in given] + (["no-bc"] if not cfg.bc else []) + \
+            (["her_strategy"] if "her_strategy" in given and not cfg.demo_hindsight else [])  # its rows' relabelling
         if clash:
             raise UsageError(f"--bc-only has no critic, reward or resets, so --{clash[0].replace('_', '-')} "
                              f"cannot go with it")
@@ -309,9 +311,11 @@ def main(argv=None) -> int:
     if args.resume:
         ckpt = checkpoint_for(args.resume, given)
         saved = ckpt["config"]
+        defaults = {f.name: f.default for f in dataclasses.fields(Config)}   # a field newer than the checkpoint
         for k, v in given.items():
-            if k not in RESUME_MAY_CHANGE and k != "env" and v != saved[k]:
-                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {saved[k]!r})")
+            if k not in RESUME_MAY_CHANGE and k != "env" and v != saved.get(k, defaults[k]):
+                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume "
+                                 f"(checkpoint has {saved.get(k, defaults[k])!r})")
         # the run continues where its checkpoint is (which may have been moved or copied), never in the
         # directory it was first started in
         run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import os
 import sys
 import time
@@ -121,6 +122,8 @@ class Config:
     reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice)")
     self_imitation: int = F(0, "beyond the paper: R_D also keeps up to this many of the agent's own successful "
                             "episodes from fresh starts (FIFO; 0: the demos alone, the paper's)")
+    demo_hindsight: bool = F(False, "beyond the paper: every R_D row's goal relabelled by HER's strategy (not k/(k+1) "
+                             "of them): goals the demos reached, a failed demo's too")
     # run
     run_dir: str = F("", "where logs and checkpoints go ('': runs/<env>-<method>-s<seed>)")
     torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little, and runs share the cores)")
@@ -149,6 +152,12 @@ class Config:
     def strategy(self) -> str:
         """The HER strategy in effect: 'none' when HER is off (and for BC alone, which has no reward)."""
         return self.her_strategy if self.her and not self.bc_only else "none"
+
+    @property
+    def demo_relabelling(self) -> tuple[str, float]:
+        """(strategy, k) of R_D's rows: R's, or under --demo-hindsight HER's strategy for every row (k = inf),
+        BC alone's rows too."""
+        return (self.her_strategy, math.inf) if self.demo_hindsight else (self.strategy, self.her_k)
 
     def resolved(self) -> "Config":
         """Fill the None defaults, which differ between HER alone and the paper's method."""
@@ -302,18 +311,19 @@ def her_goal_index(t: np.ndarray, T: int, strategy: str, rng: np.random.Generato
     raise ValueError(f"unknown HER strategy {strategy!r}")
 
 
-def sample_her_transitions(data: dict, n_episodes: int, n: int, strategy: str, k: int, reward_fn,
+def sample_her_transitions(data: dict, n_episodes: int, n: int, strategy: str, k: float, reward_fn,
                            rng: np.random.Generator) -> dict:
     """n transitions (o, g, u, o2, r) uniformly from the first n_episodes episodes of `data`. With strategy
-    final or future, each row's goal is replaced with probability k/(k+1) by an achieved goal of its own
-    episode (HER, Section 3.3), and the reward recomputed by the env's own compute_reward: r = r(ag', g),
-    ag' the goal achieved after the step. Strategy 'none' keeps every goal (plain DDPG)."""
+    final or future, each row's goal is replaced with probability k/(k+1) (k = inf: every row's) by an
+    achieved goal of its own episode (HER, Section 3.3), and the reward recomputed by the env's own
+    compute_reward: r = r(ag', g), ag' the goal achieved after the step. Strategy 'none' keeps every goal
+    (plain DDPG)."""
     T = data["u"].shape[1]
     ep = rng.integers(0, n_episodes, n)
     t = rng.integers(0, T, n)
     g = data["g"][ep, t]                                      # (n, |g|), a copy
     if strategy != "none":
-        relabel = rng.random(n) < k / (k + 1.0)
+        relabel = rng.random(n) < (1.0 if math.isinf(k) else k / (k + 1.0))
         t_goal = her_goal_index(t[relabel], T, strategy, rng)
         g[relabel] = data["ag"][ep[relabel], t_goal]
     batch = {"o": data["o"][ep, t], "g": g, "u": data["u"][ep, t], "o2": data["o"][ep, t + 1]}
@@ -366,7 +376,7 @@ def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer
     n_demo = cfg.demo_rows if demo_buf is not None else 0
     parts = [buffer.sample(cfg.batch_size - n_demo, cfg.strategy, cfg.her_k, reward_fn, rng)]
     if n_demo:
-        parts.append(demo_buf.sample(n_demo, cfg.strategy, cfg.her_k, reward_fn, rng))
+        parts.append(demo_buf.sample(n_demo, *cfg.demo_relabelling, reward_fn, rng))
     batch = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     batch["is_demo"] = np.arange(cfg.batch_size) >= cfg.batch_size - n_demo
     return batch
@@ -761,7 +771,7 @@ class Run:
             self.demos = demos_for_run(cfg, self.dims, self.rank, self.world, sim_state_shapes(self.envs[0]))
             self.demo_buf = demo_buffer(self.demos, self.dims, cfg.self_imitation)
             self.agent.update_normalizer(self.demo_buf.sample(
-                self.demo_buf.size * self.dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
+                self.demo_buf.size * self.dims["T"], *cfg.demo_relabelling, self.reward_fn, self.rng))
         self.epoch, self.env_steps, self.optim_steps, self.history = 0, 0, 0, []
         self.env_id = env_id(cfg.env)
 
@@ -788,7 +798,8 @@ class Run:
             imitate_own_successes(self.demo_buf, ep, ep_stats)
         if cfg.bc_only:       # BC alone learns from the demos only: its own episodes are not kept
             for _ in range(cfg.optim_steps):
-                stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, "none", 0, None, self.rng)))
+                stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, *cfg.demo_relabelling, None,
+                                                                       self.rng)))
                 self.optim_steps += 1
             self.agent.update_targets(("actor",))     # a Polyak average of the actor, as DDPG keeps: its target policy
             self.agent.refresh_acting_weights()

@@ -185,6 +185,17 @@ def test_checkpoint_of_another_env_is_refused_and_nothing_is_overwritten(tmp_pat
     assert {f: (d / f).read_bytes() for f in os.listdir(d)} == before
 
 
+def test_a_checkpoint_older_than_a_config_field_resumes_with_its_default_and_refuses_another_value(tmp_path):
+    d = tmp_path / "run"
+    cli.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
+    ckpt = torch.load(d / "checkpoint.pt", weights_only=True)
+    del ckpt["config"]["gamma"]                      # as written by an oe.py before the field existed
+    torch.save(ckpt, d / "checkpoint.pt")
+    one_line_error(run_cli("--resume", str(d), "--gamma", "0.9"), "--gamma", "0.98")
+    cli.main(["--resume", str(d), "--epochs", "2", "--gamma", "0.98"])
+    assert len(rows(d)) == 2
+
+
 def test_a_copied_run_resumes_in_the_copy_and_leaves_the_original_alone(tmp_path):
     original, copy = tmp_path / "original", tmp_path / "copy"
     cli.main(TINY + ["--epochs", "1", "--run-dir", str(original)])
@@ -241,6 +252,8 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--env", "FetchPush", "--demos", "none", "--self-imitation", "100"], ["--self-imitation", "demonstrations"]),
     (["--env", "FetchPush", "--demos", "none", "--norm-demos-only"], ["--norm-demos-only", "demonstrations"]),
     (["--env", "FetchPush", "--bc-only", "--norm-demos-only"], ["--norm-demos-only", "BC alone"]),
+    (["--env", "FetchPush", "--demos", "none", "--demo-hindsight"], ["--demo-hindsight", "demonstrations"]),
+    (["--env", "FetchPush", "--bc-only", "--her-strategy", "future"], ["--bc-only", "--her-strategy"]),
 ])
 def test_impossible_flags_and_bad_values_are_one_line_errors(args, words, tmp_path):
     one_line_error(run_cli(*args, "--run-dir", str(tmp_path / "r")), *words)
@@ -252,12 +265,16 @@ def test_runs_that_differ_in_one_setting_beyond_the_paper_get_different_default_
     with one of them changed does not land in the first's directory (where it would be refused)."""
     base = {"env": "FetchStack2", "demos": "x.npz", "qfilter_margin": 1.0}
     changes = [{}, {"lr_actor": 3e-4}, {"actor_weight_decay": 0.1}, {"target_noise": 0.2},
-               {"goal_relative": True}, {"self_imitation": 1000}, {"norm_demos_only": True}]
+               {"goal_relative": True}, {"self_imitation": 1000}, {"norm_demos_only": True},
+               {"demo_hindsight": True}]
     dirs = [cli.config_from_args(dict(base, **c)).run_dir for c in changes]
     assert len(set(dirs)) == len(dirs)
     assert dirs[0] == os.path.join("runs", "FetchStack2-oe-qmargin1-s0")
     bc = cli.config_from_args({"env": "FetchStack2", "demos": "x.npz", "bc_only": True, "goal_relative": True})
     assert bc.run_dir == os.path.join("runs", "FetchStack2-bc-goalrel-s0")
+    hindsight = cli.config_from_args({"env": "FetchStack2", "demos": "x.npz", "bc_only": True, "demo_hindsight": True,
+                                      "her_strategy": "future"})     # its relabelling strategy: allowed with it
+    assert hindsight.run_dir == os.path.join("runs", "FetchStack2-bc-demohindsight-s0")
 
 
 def test_a_full_1m_transition_fetch_buffer_checkpoints_in_about_136_mib(tmp_path):

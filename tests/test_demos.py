@@ -447,6 +447,42 @@ def test_the_normaliser_sees_the_agents_episodes_unless_norm_demos_only_keeps_th
             assert n.count == count + run.dims["T"]           # the cycle's one episode, every transition
 
 
+# -- beyond the paper: --demo-hindsight ---------------------------------------------------------
+
+@pytest.mark.parametrize("bc_only", [False, True])
+def test_demo_hindsight_trains_on_every_demo_row_with_the_goal_its_demo_reached(pick_file, monkeypatch, bc_only):
+    """The paper relabels k/(k+1) of R_D's rows as R's (a failed demo's other rows keep the goal it missed);
+    --demo-hindsight gives every R_D row its demo's final achieved goal ('final'), and leaves R's rows alone.
+    BC alone, whose rows otherwise keep the demos' goals, gets the same relabelled rows."""
+    def train_batches(hindsight):
+        run = oe.Run(oe.Config(env="FetchPickAndPlace", demos=pick_file, n_demos=4, optim_steps=2, num_envs=1,
+                               batch_size=64, demo_rows=32, hidden=16, layers=1, bc_only=bc_only,
+                               demo_hindsight=hindsight, progress=False, run_dir="unused"))
+        seen = []
+        name = "update_bc" if bc_only else "update"
+        monkeypatch.setattr(run.agent, name, lambda batch, bc_scale=1.0: seen.append(batch) or {})
+        run.train_cycle([])
+        return run, seen
+
+    def share_at(goals, finals):                          # share of the goals that are one of these final ag
+        finals = {tuple(a) for a in finals}
+        return np.mean([tuple(g) in finals for g in goals])
+
+    for hindsight in (False, True):
+        run, batches = train_batches(hindsight)
+        demo_g = np.concatenate([b["g"][b["is_demo"]] if "is_demo" in b else b["g"] for b in batches])
+        at_final = share_at(demo_g, run.demos.ag[:, -1])
+        if hindsight:
+            assert at_final == 1.0
+        elif bc_only:
+            assert at_final == 0.0                        # BC alone keeps the demos' own goals
+        else:
+            assert 0.6 < at_final < 1.0                   # HER's k/(k+1) = 0.8 of them
+        if not bc_only:                                   # R's rows: HER's k/(k+1) either way
+            agent_g = np.concatenate([b["g"][~b["is_demo"]] for b in batches])
+            assert 0.6 < share_at(agent_g, run.buffer.data["ag"][:run.buffer.size, -1]) < 1.0
+
+
 # -- beyond the paper: --self-imitation --------------------------------------------------------
 
 def episodes_marked(dims, marks):

@@ -1,4 +1,6 @@
 """Hindsight Experience Replay: the episodic buffer relabels goals at sample time."""
+import math
+
 import numpy as np
 import pytest
 
@@ -44,6 +46,15 @@ def test_final_uses_exactly_the_last_achieved_goal_of_the_episode():
     relabelled = b["g"][:, 0] != 99.0
     np.testing.assert_array_equal(b["g"][relabelled], data["ag"][ep[relabelled], -1])
     assert abs(relabelled.mean() - 4 / 5) < 0.05          # relabelled with probability k/(k+1)
+
+
+def test_k_infinite_relabels_every_row():
+    """k/(k+1) -> 1 as k grows: k = inf (--demo-hindsight's k for R_D) replaces every goal."""
+    data = random_episodes()
+    data["g"][:] = 99.0
+    b = oe.sample_her_transitions(data, 6, 1000, "final", math.inf, reward_fn, np.random.default_rng(5))
+    ep, _ = locate(data, b)
+    np.testing.assert_array_equal(b["g"], data["ag"][ep, -1])
 
 
 def test_future_goals_come_from_the_same_episode_later_in_time():
