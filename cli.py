@@ -79,9 +79,10 @@ def method_name(cfg: Config) -> str:
     get different directories)."""
     tweaks = (f"-lra{cfg.lr_actor:g}" if cfg.lr_actor != Config.lr_actor else "") + \
         (f"-wd{cfg.actor_weight_decay:g}" if cfg.actor_weight_decay else "") + \
-        ("-goalrel" if cfg.goal_relative else "") + (f"-si{cfg.self_imitation}" if cfg.self_imitation else "")
+        ("-goalrel" if cfg.goal_relative else "") + (f"-si{cfg.self_imitation}" if cfg.self_imitation else "") + \
+        ("-demohindsight" if cfg.demo_hindsight else "")
     if cfg.bc_only:
-        return "bc" + tweaks + ("-demohindsight" if cfg.demo_hindsight else "")
+        return "bc" + tweaks
     if not cfg.uses_demos:
         dqn = env_id(cfg.env) == "BitFlip-v0" and cfg.discrete_bitflip     # DQNAgent learns it
         if cfg.her:
@@ -92,7 +93,7 @@ def method_name(cfg: Config) -> str:
         (f"-qmargin{cfg.qfilter_margin:g}" if cfg.qfilter_margin else "") + \
         (f"-bchalf{cfg.bc_half_life}" if cfg.bc_half_life else "") + \
         (f"-tnoise{cfg.target_noise:g}" if cfg.target_noise else "") + ("-normdemos" if cfg.norm_demos_only else "") + \
-        tweaks + ("-demohindsight" if cfg.demo_hindsight else "")
+        tweaks
 
 
 def config_from_args(given: dict) -> Config:
@@ -313,9 +314,9 @@ def main(argv=None) -> int:
         saved = ckpt["config"]
         defaults = {f.name: f.default for f in dataclasses.fields(Config)}   # a field newer than the checkpoint
         for k, v in given.items():
-            if k not in RESUME_MAY_CHANGE and k != "env" and v != saved.get(k, defaults[k]):
-                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume "
-                                 f"(checkpoint has {saved.get(k, defaults[k])!r})")
+            was = saved.get(k, defaults[k])
+            if k not in RESUME_MAY_CHANGE and k != "env" and v != was:
+                raise UsageError(f"--{k.replace('_', '-')} cannot change on --resume (checkpoint has {was!r})")
         # the run continues where its checkpoint is (which may have been moved or copied), never in the
         # directory it was first started in
         run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."
