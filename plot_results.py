@@ -84,7 +84,7 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None, 
     consecutive evaluations; references: label -> level, drawn as dashed lines (for example a
     demonstrator's own success rate)."""
     from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
-    fig = Figure(figsize=(7, 4.5))
+    fig = Figure(figsize=(7, 5.5))
     ax = fig.subplots()
     for name, runs in variants.items():
         n = min(len(r["env_steps"]) for r in runs.values())
@@ -98,7 +98,8 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None, 
     ylabel = "test success rate" + (f" ({smooth}-evaluation mean)" if smooth > 1 else "")
     ax.set(xlabel="environment steps", ylabel=ylabel, ylim=(-0.02, 1.02), title=title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    # below the axes, not inside them: a curve at 0 (HER alone on stacking) must stay visible
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize="small", frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return fig
