@@ -7,6 +7,7 @@
 
     python plot_results.py results/stack2_confirm --target 0.8 --target-policy   # the target policies' curves too
     python plot_results.py results/stack2_confirm --only margin1 bc-only --smooth 5 --name decay   # some, smoothed
+    python plot_results.py results/stack3 --only margin1 no-bc --steps 750000   # runs of any length, to 750k
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -68,6 +69,12 @@ def load(folder: str) -> dict:
         if runs:
             variants[os.path.basename(os.path.dirname(d))] = runs
     return dict(sorted(variants.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
+
+
+def up_to(variants: dict, steps: float) -> dict:
+    """Every curve cut at `steps` env steps, so that runs of different lengths compare at one budget."""
+    return {name: {seed: {k: v[r["env_steps"] <= steps] for k, v in r.items()} for seed, r in runs.items()}
+            for name, runs in variants.items()}
 
 
 def smoothed(success: np.ndarray, window: int) -> np.ndarray:
@@ -244,6 +251,8 @@ def main(argv=None) -> int:
                    "with its bootstrap interval over seeds")
     p.add_argument("--target-policy", action="store_true", help="also each variant's target-policy curves "
                    "(its seeds run with oe.py --test-target-policy), as variants of their own")
+    p.add_argument("--steps", type=float, metavar="N", help="cut every curve at N env steps (compare runs "
+                   "of different lengths at one budget: plot, table and final success)")
     p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
                    help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
     args = p.parse_args(argv)
@@ -275,6 +284,14 @@ def main(argv=None) -> int:
     if not variants:
         print(f"error: no <variant>/seed<k>.csv files under {args.folder}", file=sys.stderr)
         return 2
+    if args.steps is not None:
+        if args.steps <= 0:
+            print(f"error: --steps is a number of env steps > 0, got {args.steps:g}", file=sys.stderr)
+            return 2
+        variants = up_to(variants, args.steps)
+        if any(len(r["env_steps"]) == 0 for runs in variants.values() for r in runs.values()):
+            print(f"error: a run has no evaluation within {args.steps:g} env steps", file=sys.stderr)
+            return 2
     if args.target_policy:
         variants = with_target_policies(variants)
     if args.speedup:

@@ -129,3 +129,12 @@ def test_smoothing_averages_each_seeds_last_evaluations_and_must_be_at_least_one
     table = (tmp_path / "summary.md").read_text()
     assert "keep-a" in table and "keep-b" in table and "drop" not in table
     assert plot_results.main([str(tmp_path), "--smooth", "0"]) == 2
+
+
+def test_steps_cuts_every_curve_at_one_budget_and_must_leave_each_run_an_evaluation(tmp_path):
+    write_rising_run(tmp_path / "g" / "v")        # 0.1 per 1,000 steps: its last 5 to 6,000 steps average 0.4
+    assert plot_results.main([str(tmp_path / "g"), "--steps", "6000"]) == 0
+    table = (tmp_path / "g" / "summary.md").read_text()
+    assert "| 0.40 | 6,000 |" in table
+    assert plot_results.main([str(tmp_path / "g"), "--steps", "500"]) == 2
+    assert plot_results.main([str(tmp_path / "g"), "--steps", "0"]) == 2
