@@ -6,7 +6,9 @@ mean over seeds and its 95% stratified bootstrap interval (plot_results.bootstra
 
 "A beats B" holds where the interval lies above 0. With 2-3 seeds an interval is wide, and says so.
 Only finished runs count (a seed file that says IN FLIGHT leaves its seed out); a variant named with the
-suffix " (target policy)" is compared by its target (Polyak-averaged) actor's curves.
+suffix " (target policy)" is compared by its target (Polyak-averaged) actor's curves. A row may end with
+a budget in env steps: every curve is then cut there (plot_results.up_to), so that runs of different lengths
+compare at one budget, and a seed still in flight counts once its curve has reached the budget.
 """
 import os
 import sys
@@ -18,11 +20,16 @@ import plot_results  # noqa: E402
 
 TARGET_POLICY = " (target policy)"  # a spec ending so reads the target (Polyak-averaged) actor's curves
 
-# (claim, task, folder A/variant, folder B/variant or a fixed level with its label, the detail's link)
+STACK3 = "stack3/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # stage 3's configuration (issue 25)
+
+# (claim, task, folder A/variant, folder B/variant or a fixed level with its label, the detail's link[, budget])
 ROWS = [
     ("1. speed-up over RL", "FetchPickAndPlace, 100k steps", "pick_and_place/oe", "pick_and_place/her",
      "results/README.md#pick-and-place"),
     ("1. speed-up over RL", "FetchStack2, 500k steps", "stack2/oe", "stack2/her", "results/README.md#stacking"),
+    ("1. speed-up over RL", "FetchStack3 (step reward), 750k steps, margin 1 + lr 3e-4 + decay 0.3 + target noise + "
+     "goal-relative inputs + the demos' normaliser (beyond the paper), its target policy against HER alone's actor",
+     STACK3 + TARGET_POLICY, "stack3/her", "results/stack3/README.md", 750_000),
     ("2. beats BC alone", "FetchPickAndPlace, perfect demos", "pick_and_place/oe", "pick_and_place/bc-only",
      "results/README.md#pick-and-place"),
     ("2. beats BC alone", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/bc-only",
@@ -56,6 +63,9 @@ ROWS = [
     ("Q-filter ablation", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/no-qfilter",
      "results/README.md#imperfect-demonstrations"),
     ("Q-filter ablation", "FetchStack2, perfect demos", "stack2/oe", "stack2/no-qfilter", "results/README.md#stacking"),
+    ("BC ablation (Fig. 5)", "FetchStack3 (step reward), 750k steps, the same without the BC loss, target policies",
+     STACK3 + TARGET_POLICY, "stack3/no-bc-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos" + TARGET_POLICY,
+     "results/stack3/README.md", 750_000),
     ("HER paper, Fig. 1", "bit-flipping, n = 20, DQN", "bitflip_fig1/n20-final", "bitflip_fig1/n20-no-her",
      "results/bitflip_fig1/summary.md"),
     ("HER paper, Fig. 1", "bit-flipping, n = 40, DQN", "bitflip_fig1/n40-final", "bitflip_fig1/n40-no-her",
@@ -77,28 +87,31 @@ def in_flight(folder: str, variant: str, seed: str) -> bool:
         return "IN FLIGHT" in f.read()
 
 
-def runs(spec: str) -> dict:
-    """The finished seeds of "folder/variant" (a claim compares final success; runs in flight are left out)."""
+def runs(spec: str, budget: int | None = None) -> dict:
+    """The finished seeds of "folder/variant" (a claim compares final success; runs in flight are left out,
+    unless they have reached the budget), each cut at the budget when there is one."""
     folder, variant = spec.removesuffix(TARGET_POLICY).split("/")
     seeds = {seed: r for seed, r in plot_results.load(os.path.join(HERE, folder))[variant].items()
-             if not in_flight(folder, variant, seed)}
+             if not in_flight(folder, variant, seed) or (budget is not None and r["env_steps"][-1] >= budget)}
+    if budget is not None:
+        seeds = plot_results.up_to({variant: seeds}, budget)[variant]
     if spec.endswith(TARGET_POLICY):
         return plot_results.with_target_policies({variant: seeds})[f"{variant}, target policy"]
     return seeds
 
 
-def row(claim, task, a, b, link) -> str:
-    fa = plot_results.final_success(runs(a))
+def row(claim, task, a, b, link, budget=None) -> str:
+    fa = plot_results.final_success(runs(a, budget))
     if isinstance(b, tuple):
         label, level = b
         point, lo, hi = plot_results.bootstrap_ci([fa])
         return (f"| {claim} | {task} | `{a}` ({len(fa)} seed{'s' * (len(fa) != 1)}) vs the {label} ({level:.2f}) | "
                 f"{point:.2f} [{lo:.2f}, {hi:.2f}] vs {level:.2f} | [details]({link}) |")
-    fb = plot_results.final_success(runs(b))
+    fb = plot_results.final_success(runs(b, budget))
     point, lo, hi = plot_results.bootstrap_ci([fa, fb])
     speed = ""
     if claim.startswith("1."):      # the claim is about speed: the median env steps to a 0.5 success (5-eval mean)
-        (sa, a_bound), (sb, b_bound) = (plot_results.steps_to(runs(v), SPEED_TARGET) for v in (a, b))
+        (sa, a_bound), (sb, b_bound) = (plot_results.steps_to(runs(v, budget), SPEED_TARGET) for v in (a, b))
         speed = (f"; env steps to {SPEED_TARGET}: {'> ' * a_bound}{sa / 1000:.0f}k vs {'> ' * b_bound}{sb / 1000:.0f}k"
                  + ("" if a_bound else f" ({'> ' * b_bound}{sb / sa:.0f}x)"))
     return (f"| {claim} | {task} | `{a}` − `{b}` ({len(fa)} vs {len(fb)} seeds) | "

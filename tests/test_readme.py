@@ -69,6 +69,22 @@ def test_a_claim_leaves_out_the_seeds_still_in_flight(tmp_path, monkeypatch):
     assert list(claims.runs("group/oe")) == ["0"]
 
 
+def test_a_claim_with_a_budget_cuts_every_curve_there_and_counts_a_seed_in_flight_past_it(tmp_path, monkeypatch):
+    sys.path.insert(0, os.path.join(ROOT, "results"))
+    import claims
+    variant = tmp_path / "group" / "oe"
+    variant.mkdir(parents=True)
+    curve = "env_steps,test_success,wall_s\n10000,0.5,60\n20000,0.9,120\n"
+    for seed, wall in ((0, "wall:    4000 s"), (1, "wall:    IN FLIGHT since 2026-12-17T22:05:00Z, 60 s so far")):
+        (variant / f"seed{seed}.csv").write_text(curve)
+        (variant / f"seed{seed}.txt").write_text(f"command: python oe.py --seed {seed}\n{wall}\n")
+    monkeypatch.setattr(claims, "HERE", str(tmp_path))
+    cut = claims.runs("group/oe", budget=10000)
+    assert list(cut) == ["0", "1"]
+    assert all(r["test_success"].tolist() == [0.5] for r in cut.values())
+    assert list(claims.runs("group/oe", budget=30000)) == ["0"]
+
+
 def test_every_relative_link_of_the_readme_and_its_pages_names_a_file_that_exists():
     broken = []
     for page in ("README.md", "docs/usage.md", "docs/speed.md", "docs/fetch_stack.md", "results/README.md"):
