@@ -8,6 +8,7 @@
     python plot_results.py results/stack2_confirm --target 0.8 --target-policy   # the target policies' curves too
     python plot_results.py results/stack2_confirm --only margin1 bc-only --smooth 5 --name decay   # some, smoothed
     python plot_results.py results/stack3 --only margin1 no-bc --steps 750000   # runs of any length, to 750k
+    python plot_results.py results/stack3 --only margin1 --leave-out margin1-lra1e-4   # some of a prefix's
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -238,6 +239,8 @@ def main(argv=None) -> int:
     p.add_argument("folder", nargs="?", default="results/pick_and_place")
     p.add_argument("--only", nargs="+", default=[""], metavar="PREFIX",
                    help="only the variants whose name starts with one of these")
+    p.add_argument("--leave-out", nargs="+", default=[], metavar="PREFIX",
+                   help="not the variants whose name starts with one of these (after --only)")
     p.add_argument("--smooth", type=int, default=1, metavar="N",
                    help="plot each seed's mean of N consecutive evaluations (the tables use 5)")
     p.add_argument("--name", default="", help="write <name>.png and <name>.md instead of success.png and summary.md")
@@ -273,7 +276,8 @@ def main(argv=None) -> int:
     if args.smooth < 1:
         print(f"error: --smooth is a number of evaluations >= 1, got {args.smooth}", file=sys.stderr)
         return 2
-    variants = {k: v for k, v in load(args.folder).items() if k.startswith(tuple(args.only))}
+    variants = {k: v for k, v in load(args.folder).items()
+                if k.startswith(tuple(args.only)) and not k.startswith(tuple(args.leave_out))}
     for extra in args.also:
         group, name = os.path.split(os.path.normpath(extra))
         runs = load(group).get(name)

@@ -66,6 +66,9 @@ ROWS = [
     ("BC ablation (Fig. 5)", "FetchStack3 (step reward), 750k steps, the same without the BC loss, target policies",
      STACK3 + TARGET_POLICY, "stack3/no-bc-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos" + TARGET_POLICY,
      "results/stack3/README.md", 750_000),
+    ("resets ablation (Fig. 5)", "FetchStack3 (step reward), 750k steps, the same without resets to demo states, "
+     "target policies", STACK3 + TARGET_POLICY, "stack3/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos-no-resets"
+     + TARGET_POLICY, "results/stack3/README.md", 750_000),
     ("HER paper, Fig. 1", "bit-flipping, n = 20, DQN", "bitflip_fig1/n20-final", "bitflip_fig1/n20-no-her",
      "results/bitflip_fig1/summary.md"),
     ("HER paper, Fig. 1", "bit-flipping, n = 40, DQN", "bitflip_fig1/n40-final", "bitflip_fig1/n40-no-her",

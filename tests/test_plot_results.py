@@ -128,6 +128,9 @@ def test_smoothing_averages_each_seeds_last_evaluations_and_must_be_at_least_one
     assert plot_results.main([str(tmp_path), "--only", "keep-a", "keep-b", "--smooth", "5"]) == 0
     table = (tmp_path / "summary.md").read_text()
     assert "keep-a" in table and "keep-b" in table and "drop" not in table
+    assert plot_results.main([str(tmp_path), "--only", "keep", "--leave-out", "keep-b"]) == 0
+    table = (tmp_path / "summary.md").read_text()
+    assert "keep-a" in table and "keep-b" not in table and "drop" not in table
     assert plot_results.main([str(tmp_path), "--smooth", "0"]) == 2
 
 
