@@ -54,11 +54,12 @@ ROWS = [
      "results/README.md#stacking-from-imperfect-demos"),
     ("3. beats the demonstrator", "FetchStack2, give-up demos, 300k, the paper's form", "stack2_giveups/oe",
      ("demonstrator", 0.61), "results/stack2_giveups/README.md"),
-    ("3. beats the demonstrator", "FetchStack2, give-up demos, 300k, margin 1 + lr 3e-4 + decay + target noise "
-     "(beyond the paper), target policy", "stack2_giveups/margin1-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY,
-     ("demonstrator", 0.61), "results/stack2_giveups/README.md"),
+    ("3. beats the demonstrator", "FetchStack2, give-up demos, 300k, margin 1 + lr 3e-4 + decay 0.3 + target noise + "
+     "goal-relative inputs + demo hindsight (beyond the paper; the best measured there), target policy",
+     "stack2_giveups/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-demohindsight" + TARGET_POLICY, ("demonstrator", 0.61),
+     "results/stack2_giveups/README.md"),
     ("3. (the Q-filter's part)", "FetchStack2, give-up demos, 300k, the same without the filter, target policy",
-     "stack2_giveups/no-qfilter-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY, ("demonstrator", 0.61),
+     "stack2_giveups/no-qfilter-lra3e-4-wd0.3-tnoise0.2-goalrel-demohindsight" + TARGET_POLICY, ("demonstrator", 0.61),
      "results/stack2_giveups/README.md"),
     ("Q-filter ablation", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/no-qfilter",
      "results/README.md#imperfect-demonstrations"),
