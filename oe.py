@@ -127,7 +127,8 @@ class Config:
     # run
     run_dir: str = F("", "where logs and checkpoints go ('': runs/<env>-<method>-s<seed>)")
     torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little, and runs share the cores)")
-    precision: str = F("fp32", "fp32; bf16 (the hidden layers' matmuls); auto: bf16 where the CPU has it natively")
+    precision: str = F("fp32", "fp32; bf16 (the hidden layers' matmuls); auto: bf16 where the CPU has it "
+                       "natively (decided when the run starts; a resume keeps it)")
     device: str = F("cpu", "torch device of the networks and minibatches: cpu, cuda or auto; acting stays on the CPU")
     progress: bool = F(True, "show a progress bar")
 
@@ -160,7 +161,8 @@ class Config:
         return (self.her_strategy, math.inf) if self.demo_hindsight else (self.strategy, self.her_k)
 
     def resolved(self) -> "Config":
-        """Fill the None defaults, which differ between HER alone and the paper's method."""
+        """Fill the None defaults, which differ between HER alone and the paper's method, and resolve 'auto'
+        precision."""
         d = self.uses_demos
         return dataclasses.replace(
             self,
@@ -170,7 +172,9 @@ class Config:
             random_eps=self.random_eps if self.random_eps is not None else (0.1 if d else 0.3),
             noise_eps=self.noise_eps if self.noise_eps is not None else (0.1 if d else 0.2),
             lambda1=self.lambda1 if self.lambda1 is not None else (0.001 if d else 1.0),
-            lambda2=self.lambda2 if self.lambda2 is not None else 1.0 / self.demo_rows)
+            lambda2=self.lambda2 if self.lambda2 is not None else 1.0 / self.demo_rows,
+            # 'auto' decided once, by the machine a run starts on, and saved so: a resume elsewhere keeps it
+            precision="bf16" if self.bf16 else "fp32")
 
 
 # == 2. Environments ===============================================================================

@@ -2,6 +2,8 @@
 fp32, how close a bf16 step is to the fp32 one, and checkpoints that move between configurations."""
 import copy
 import dataclasses
+import json
+import os
 
 import numpy as np
 import pytest
@@ -142,3 +144,17 @@ def test_a_checkpoint_saved_by_one_configuration_loads_into_another(tmp_path, ca
     run.agent.load_state_dict(saved["agent"])
     for k, v in saved["agent"]["actor"].items():
         assert torch.equal(run.agent.actor.state_dict()[k].cpu(), v)
+
+
+def test_auto_precision_is_decided_when_a_run_starts_and_a_resume_on_another_cpu_keeps_it(tmp_path, monkeypatch):
+    """A run's arithmetic never changes under it: its checkpoint and config.json say which precision 'auto' chose."""
+    d = str(tmp_path / "run")
+    monkeypatch.setattr(oe, "native_bf16_matmuls", lambda: True)
+    assert cli.main(TINY + ["--epochs", "1", "--precision", "auto", "--run-dir", d]) == 0
+    saved = oe.load_checkpoint(d)
+    with open(os.path.join(d, "config.json")) as f:
+        assert saved["config"]["precision"] == json.load(f)["precision"] == "bf16"
+    monkeypatch.setattr(oe, "native_bf16_matmuls", lambda: False)     # the machine it resumes on has none
+    assert oe.Config(precision="auto").resolved().precision == "fp32"
+    run = oe.train(dataclasses.replace(oe.Config(**saved["config"]), epochs=2), resume=saved)
+    assert run.cfg.bf16 and run.epoch == 2
