@@ -58,6 +58,9 @@ ROWS = [
      "goal-relative inputs + demo hindsight (beyond the paper; the best measured there), target policy",
      "stack2_giveups/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-demohindsight" + TARGET_POLICY, ("demonstrator", 0.61),
      "results/stack2_giveups/README.md"),
+    ("3. (the Q-filter's part)", "FetchStack2, give-up demos, 300k, the same with the paper's filter (no margin), "
+     "target policy", "stack2_giveups/lra3e-4-wd0.3-tnoise0.2-goalrel-demohindsight" + TARGET_POLICY,
+     ("demonstrator", 0.61), "results/stack2_giveups/README.md"),
     ("3. (the Q-filter's part)", "FetchStack2, give-up demos, 300k, the same without the filter, target policy",
      "stack2_giveups/no-qfilter-lra3e-4-wd0.3-tnoise0.2-goalrel-demohindsight" + TARGET_POLICY, ("demonstrator", 0.61),
      "results/stack2_giveups/README.md"),
