@@ -20,6 +20,7 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "margin1-lra3e-4-wd0.1": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1",
     "no-qfilter-lra3e-4-wd0.1": "--no-qfilter --lr-actor 3e-4 --actor-weight-decay 0.1",
     "margin1-lra3e-4-wd0.1-tnoise0.2": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
+    "no-qfilter-lra3e-4-wd0.1-tnoise0.2": "--no-qfilter --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
     "oe": "(the paper's form: defaults)",
 }
 MARKS = (300_000, 500_000, 1_000_000)
