@@ -156,6 +156,19 @@ def bootstrap_ci(groups: list, stat=iqm, reps: int = BOOTSTRAP_REPS, confidence:
     return float(value(groups)), float(np.percentile(resampled, tail)), float(np.percentile(resampled, 100 - tail))
 
 
+MIN_SEEDS_FOR_INTERVAL = 2   # a side with fewer has no seed-to-seed spread to resample
+
+
+def estimate(groups: list, sign: str = "") -> str:
+    """bootstrap_ci as text: "0.50 [0.40, 0.60]", or the statistic alone where a group holds a single seed
+    (its bootstrap is that one value: an interval would claim a certainty one run cannot give). With 2
+    seeds a group's interval spans no more than their spread. sign "+" writes differences signed."""
+    point, lo, hi = bootstrap_ci(groups)
+    if min(len(g) for g in groups) < MIN_SEEDS_FOR_INTERVAL:
+        return f"{point:{sign}.2f} (no interval from 1 seed)"
+    return f"{point:{sign}.2f} [{lo:{sign}.2f}, {hi:{sign}.2f}]"
+
+
 def final_success(runs: dict) -> list:
     """Each seed's final success: the mean of its last WINDOW evaluations."""
     return [float(r["test_success"][-WINDOW:].mean()) for r in runs.values()]
@@ -167,12 +180,11 @@ def intervals(variants: dict, compare: tuple | None = None) -> str:
     pct = f"{CONFIDENCE:.0%}"
     lines = [f"| variant | seeds | final success, IQM [{pct} bootstrap CI] |", "|---|---:|---:|"]
     for name, runs in variants.items():
-        point, lo, hi = bootstrap_ci([final_success(runs)])
-        lines.append(f"| {name} | {len(runs)} | {point:.2f} [{lo:.2f}, {hi:.2f}] |")
+        lines.append(f"| {name} | {len(runs)} | {estimate([final_success(runs)])} |")
     if compare:
         a, b = compare
-        point, lo, hi = bootstrap_ci([final_success(variants[a]), final_success(variants[b])])
-        lines += ["", f"{a} - {b}, final success: {point:+.2f} [{lo:+.2f}, {hi:+.2f}] ({pct} stratified bootstrap "
+        difference = estimate([final_success(variants[a]), final_success(variants[b])], "+")
+        lines += ["", f"{a} - {b}, final success: {difference} ({pct} stratified bootstrap "
                   f"over seeds, {BOOTSTRAP_REPS:,} resamples)"]
     return "\n".join(lines)
 

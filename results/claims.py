@@ -4,7 +4,9 @@ mean over seeds and its 95% stratified bootstrap interval (plot_results.bootstra
 
     python results/claims.py            # prints the markdown table that the README's Results holds
 
-"A beats B" holds where the interval lies above 0. With 2-3 seeds an interval is wide, and says so.
+"A beats B" holds where the interval lies above 0. With 2-3 seeds an interval is wide, and says so; with
+2 seeds a side it can be no wider than those seeds' spread, and a row with 1 seed on a side prints the
+difference alone (plot_results.estimate).
 Only finished runs count (a seed file that says IN FLIGHT leaves its seed out); a variant named with the
 suffix " (target policy)" is compared by its target (Polyak-averaged) actor's curves. A row may end with
 a budget in env steps: every curve is then cut there (plot_results.up_to), so that runs of different lengths
@@ -114,18 +116,16 @@ def row(claim, task, a, b, link, budget=None) -> str:
     fa = plot_results.final_success(runs(a, budget))
     if isinstance(b, tuple):
         label, level = b
-        point, lo, hi = plot_results.bootstrap_ci([fa])
         return (f"| {claim} | {task} | `{a}` ({len(fa)} seed{'s' * (len(fa) != 1)}) vs the {label} ({level:.2f}) | "
-                f"{point:.2f} [{lo:.2f}, {hi:.2f}] vs {level:.2f} | [details]({link}) |")
+                f"{plot_results.estimate([fa])} vs {level:.2f} | [details]({link}) |")
     fb = plot_results.final_success(runs(b, budget))
-    point, lo, hi = plot_results.bootstrap_ci([fa, fb])
     speed = ""
     if claim.startswith("1."):      # the claim is about speed: the median env steps to a 0.5 success (5-eval mean)
         (sa, a_bound), (sb, b_bound) = (plot_results.steps_to(runs(v, budget), SPEED_TARGET) for v in (a, b))
         speed = (f"; env steps to {SPEED_TARGET}: {'> ' * a_bound}{sa / 1000:.0f}k vs {'> ' * b_bound}{sb / 1000:.0f}k"
                  + ("" if a_bound else f" ({'> ' * b_bound}{sb / sa:.0f}x)"))
     return (f"| {claim} | {task} | `{a}` − `{b}` ({len(fa)} vs {len(fb)} seeds) | "
-            f"{point:+.2f} [{lo:+.2f}, {hi:+.2f}]{speed} | [details]({link}) |")
+            f"{plot_results.estimate([fa, fb], '+')}{speed} | [details]({link}) |")
 
 
 def table() -> str:

@@ -99,7 +99,7 @@ def test_target_policy_curves_are_drawn_and_tabled_as_variants_of_their_own(tmp_
     table = (tmp_path / "g" / "summary.md").read_text()
     assert "| method | 0 | not reached |" in table and "| method | 1 | not reached |" in table
     assert "| method, target policy | 0 | 7,000 |" in table          # seed 1 has no target-policy curve:
-    assert "| method, target policy | 1 | 0.80 [0.80, 0.80] |" in table    # one seed in the interval table
+    assert "| method, target policy | 1 | 0.80 (no interval from 1 seed) |" in table  # one seed: no interval
 
 
 def test_a_window_mean_averages_the_evaluations_ending_at_a_mark_and_only_once_the_run_is_there():
@@ -141,3 +141,9 @@ def test_steps_cuts_every_curve_at_one_budget_and_must_leave_each_run_an_evaluat
     assert "| 0.40 | 6,000 |" in table
     assert plot_results.main([str(tmp_path / "g"), "--steps", "500"]) == 2
     assert plot_results.main([str(tmp_path / "g"), "--steps", "0"]) == 2
+
+
+def test_an_estimate_from_one_seed_on_a_side_is_written_without_an_interval():
+    assert plot_results.estimate([[0.8, 0.6], [0.2]], "+") == "+0.50 (no interval from 1 seed)"
+    assert plot_results.estimate([[0.4]]) == "0.40 (no interval from 1 seed)"
+    assert plot_results.estimate([[0.8, 0.6], [0.2, 0.2]], "+") == "+0.50 [+0.40, +0.60]"
