@@ -21,7 +21,9 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "no-qfilter-lra3e-4-wd0.1": "--no-qfilter --lr-actor 3e-4 --actor-weight-decay 0.1",
     "margin1-lra3e-4-wd0.1-tnoise0.2": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
     "no-qfilter-lra3e-4-wd0.1-tnoise0.2": "--no-qfilter --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
-    "oe": "(the paper's form: defaults)",
+    "oe-bf16": "--precision bf16 (the paper's form: defaults, in bf16 as the issue asks)",
+    "margin1-lra3e-4-wd0.1-tnoise0.2-bchl500k": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2 "
+                                                "--bc-half-life 500000",
 }
 MARKS = (300_000, 500_000, 1_000_000)
 
