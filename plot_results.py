@@ -127,6 +127,7 @@ def summary(variants: dict, target: float = TARGET) -> str:
 
 BOOTSTRAP_REPS = 10_000      # resamples of the seeds for each interval
 CONFIDENCE = 0.95
+MIN_SEEDS_FOR_INTERVAL = 2   # a side with fewer has no seed-to-seed spread to resample
 
 
 def iqm(x, axis: int = -1):
@@ -154,9 +155,6 @@ def bootstrap_ci(groups: list, stat=iqm, reps: int = BOOTSTRAP_REPS, confidence:
     resampled = value([g[rng.integers(0, len(g), (reps, len(g)))] for g in groups])
     tail = 100 * (1 - confidence) / 2
     return float(value(groups)), float(np.percentile(resampled, tail)), float(np.percentile(resampled, 100 - tail))
-
-
-MIN_SEEDS_FOR_INTERVAL = 2   # a side with fewer has no seed-to-seed spread to resample
 
 
 def estimate(groups: list, sign: str = "") -> str:
