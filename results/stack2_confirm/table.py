@@ -21,8 +21,7 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "no-qfilter-lra3e-4-wd0.1": "--no-qfilter --lr-actor 3e-4 --actor-weight-decay 0.1",
     "margin1-lra3e-4-wd0.1-tnoise0.2": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
     "no-qfilter-lra3e-4-wd0.1-tnoise0.2": "--no-qfilter --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2",
-    "oe-bf16": "--precision bf16 (the paper's form: defaults, in bf16 as the issue asks)",
-    "oe": "(none: the paper's form, defaults, in fp32 on a CPU without native bf16 matmuls)",
+    "oe": "(none: the paper's form, defaults, fp32 on every machine)",
     "margin1-lra3e-4-wd0.1-tnoise0.2-bchl500k": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2 "
                                                 "--bc-half-life 500000",
 }
