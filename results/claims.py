@@ -23,6 +23,7 @@ import plot_results  # noqa: E402
 TARGET_POLICY = " (target policy)"  # a spec ending so reads the target (Polyak-averaged) actor's curves
 
 STACK3 = "stack3/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # stage 3's configuration (issue 25)
+STACK3_LR1E4 = "stack3/margin1-lra1e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # the same, the actor's lr 1e-4: to 2M
 
 # (claim, task, folder A/variant, folder B/variant or a fixed level with its label, the detail's link[, budget])
 ROWS = [
@@ -32,6 +33,9 @@ ROWS = [
     ("1. speed-up over RL", "FetchStack3 (step reward), 750k steps, margin 1 + lr 3e-4 + decay 0.3 + target noise + "
      "goal-relative inputs + the demos' normaliser (beyond the paper), its target policy against HER alone's actor",
      STACK3 + TARGET_POLICY, "stack3/her", "results/stack3/README.md", 750_000),
+    ("1. speed-up over RL", "FetchStack3 (step reward), 2.01M steps, the same with the actor's lr 1e-4 (beyond the "
+     "paper), its target policy against HER alone's actor (seeds to 750k and to 2.01M)",
+     STACK3_LR1E4 + TARGET_POLICY, "stack3/her", "results/stack3/README.md", 2_010_000),
     ("2. beats BC alone", "FetchPickAndPlace, perfect demos", "pick_and_place/oe", "pick_and_place/bc-only",
      "results/README.md#pick-and-place"),
     ("2. beats BC alone", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/bc-only",
