@@ -52,6 +52,9 @@ ROWS = [
     ("2. beats BC alone", "FetchStack2, the same + target noise, target policies",
      "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY,
      "stack2_confirm/bc-only-lra3e-4-wd0.1" + TARGET_POLICY, "results/stack2_confirm/README.md"),
+    ("beyond the paper vs the paper's form", "FetchStack2, perfect demos, 1M steps, margin 1 + lr 3e-4 + decay + target "
+     "noise 0.2 against the paper's form (defaults, fp32)", "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2",
+     "stack2_confirm/oe", "results/stack2_confirm/README.md", 1_000_000),
     ("2. beats BC alone", "FetchStack3 (step reward), 750k steps, stage 3's configuration (beyond the paper) against "
      "BC alone with the same decay and goal-relative inputs, target policies", STACK3 + TARGET_POLICY,
      "stack3/bc-only-lra3e-4-wd0.3-goalrel" + TARGET_POLICY, "results/stack3/README.md", 750_000),
