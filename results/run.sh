@@ -14,7 +14,12 @@ group=$1 variant=$2 seed=$3; shift 3
 repo=$(pwd)
 commit=${OE_COMMIT:-$(git rev-parse --short HEAD)}
 snap=/tmp/oe-snapshot-$commit
-[ -d "$snap" ] || { mkdir -p "$snap"; git archive "$commit" | tar -x -C "$snap"; }
+# made in a folder of its own and renamed into place, so that runs started at once never see it half written
+if [ ! -d "$snap" ]; then
+  part=$(mktemp -d "$snap.XXXXXX")
+  git archive "$commit" | tar -x -C "$part"
+  mv -T "$part" "$snap" 2>/dev/null || rm -rf "$part"    # another run's rename came first: use that one
+fi
 dir=${OE_RUNS:-$repo/runs}/$group/$variant-s$seed
 out=$repo/results/$group/$variant
 mkdir -p "$out"

@@ -11,10 +11,13 @@ TINY = ["--env", "BitFlip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "
         "--hidden", "16", "--layers", "1", "--test-episodes", "2", "--demos", "none"]
 
 
-def project_commit(tmp_path):
-    """The project's code as one commit of a repository of its own (run.sh snapshots a commit)."""
+def project_commit(tmp_path, docs_mb=0):
+    """The project's code as one commit of a repository of its own (run.sh snapshots a commit), with
+    docs_mb of figures in docs/ (extracted before most of the code, as the real repository's are)."""
     repo = tmp_path / "repo"
     os.makedirs(repo / "results")
+    os.makedirs(repo / "docs")
+    (repo / "docs" / "figures.bin").write_bytes(os.urandom(docs_mb << 20))
     for f in glob.glob(os.path.join(ROOT, "*.py")):
         shutil.copy(f, repo)
     shutil.copy(os.path.join(ROOT, "results", "run.sh"), repo / "results")
@@ -24,15 +27,26 @@ def project_commit(tmp_path):
     return repo
 
 
-def run_seeds(repo, tmp_path, *seeds, extra=(), epochs=1):
+def queue_commit(repo):
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, text=True,
+                          capture_output=True, check=True).stdout.strip()
+
+
+def queue(repo, tmp_path, seeds, extra, epochs):
     """A queue of seeds, as the results folders' run.sh scripts start them: one run.sh call per seed."""
-    env = {**os.environ, "OE_RUNS": str(tmp_path / "runs"), "OE_COPY_EVERY": "1",
-           "OE_COMMIT": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=repo, text=True,
-                                       capture_output=True, check=True).stdout.strip()}
+    env = {**os.environ, "OE_RUNS": str(tmp_path / "runs"), "OE_COPY_EVERY": "1", "OE_COMMIT": queue_commit(repo)}
     flags = " ".join(TINY + ["--epochs", str(epochs), *extra])
     loop = 'for s in "$@"; do results/run.sh group variant "$s" ' + flags + "; done"
-    return subprocess.run(["bash", "-euc", loop, "queue", *map(str, seeds)], cwd=repo, env=env,
-                          capture_output=True, text=True, timeout=300)
+    return dict(args=["bash", "-euc", loop, "queue", *map(str, seeds)], cwd=repo, env=env, text=True)
+
+
+def run_seeds(repo, tmp_path, *seeds, extra=(), epochs=1):
+    return subprocess.run(**queue(repo, tmp_path, seeds, extra, epochs), capture_output=True, timeout=300)
+
+
+def run_seeds_in_background(repo, tmp_path, *seeds, extra=(), epochs=1):
+    return subprocess.Popen(**queue(repo, tmp_path, seeds, extra, epochs),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def test_a_queue_of_seeds_runs_every_seed_and_writes_each_curve_with_its_command(tmp_path):
@@ -44,6 +58,17 @@ def test_a_queue_of_seeds_runs_every_seed_and_writes_each_curve_with_its_command
         assert (out / f"seed{seed}.csv").read_text().count("\n") == 2      # the header and one epoch
         info = (out / f"seed{seed}.txt").read_text()
         assert f"--seed {seed}" in info and "IN FLIGHT" not in info
+
+
+def test_runs_started_at_once_from_a_new_commit_share_its_snapshot(tmp_path):
+    """Two queues started together (one per core) both find the commit's snapshot whole: the first to
+    need it writes it aside and renames it into place, so the other never runs from a half-written one."""
+    repo = project_commit(tmp_path, docs_mb=64)
+    queues = [run_seeds_in_background(repo, tmp_path, seed) for seed in (0, 1)]
+    for queue in queues:
+        out, err = queue.communicate(timeout=300)
+        assert queue.returncode == 0, err
+    assert len(glob.glob(f"/tmp/oe-snapshot-{queue_commit(repo)}*")) == 1   # no half-written copy left
 
 
 def test_a_failed_run_stops_the_queue_with_its_exit_status(tmp_path):
