@@ -79,6 +79,12 @@ ROWS = [
     ("Q-filter ablation", "FetchPickAndPlace, imperfect demos", "imperfect/oe", "imperfect/no-qfilter",
      "results/README.md#imperfect-demonstrations"),
     ("Q-filter ablation", "FetchStack2, perfect demos", "stack2/oe", "stack2/no-qfilter", "results/README.md#stacking"),
+    ("Q-filter ablation", "FetchStack2, perfect demos, 1M steps, margin 1 + lr 3e-4 + decay + target noise 0.2 "
+     "(beyond the paper) against the same without the filter", "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2",
+     "stack2_confirm/no-qfilter-lra3e-4-wd0.1-tnoise0.2", "results/stack2_confirm/README.md", 1_000_000),
+    ("Q-filter ablation", "FetchStack2, the same, target policies",
+     "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY,
+     "stack2_confirm/no-qfilter-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY, "results/stack2_confirm/README.md", 1_000_000),
     ("BC ablation (Fig. 5)", "FetchStack3 (step reward), 750k steps, the same without the BC loss, target policies",
      STACK3 + TARGET_POLICY, "stack3/no-bc-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos" + TARGET_POLICY,
      "results/stack3/README.md", 750_000),
