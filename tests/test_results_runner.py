@@ -68,7 +68,9 @@ def test_runs_started_at_once_from_a_new_commit_share_its_snapshot(tmp_path):
     for queue in queues:
         out, err = queue.communicate(timeout=300)
         assert queue.returncode == 0, err
-    assert len(glob.glob(f"/tmp/oe-snapshot-{queue_commit(repo)}*")) == 1   # no half-written copy left
+    snapshots = glob.glob(f"/tmp/oe-snapshot-{queue_commit(repo)}*")
+    assert len(snapshots) == 1                                             # no half-written copy left
+    shutil.rmtree(snapshots[0])                                            # its 64 MB of figures
 
 
 def test_a_failed_run_stops_the_queue_with_its_exit_status(tmp_path):
