@@ -125,6 +125,11 @@ def runs(spec: str, budget: int | None = None) -> dict:
     return seeds
 
 
+def ratio(x: float) -> str:
+    """A speed-up as the table prints it: one decimal below 10x (a 1.3x is not a 1x), whole numbers above."""
+    return f"{x:.1f}" if x < 10 else f"{x:.0f}"
+
+
 def row(claim, task, a, b, link, budget=None) -> str:
     fa = plot_results.final_success(runs(a, budget))
     if isinstance(b, tuple):
@@ -136,7 +141,7 @@ def row(claim, task, a, b, link, budget=None) -> str:
     if claim.startswith("1."):      # the claim is about speed: the median env steps to a 0.5 success (5-eval mean)
         (sa, a_bound), (sb, b_bound) = (plot_results.steps_to(runs(v, budget), SPEED_TARGET) for v in (a, b))
         speed = (f"; env steps to {SPEED_TARGET}: {'> ' * a_bound}{sa / 1000:.0f}k vs {'> ' * b_bound}{sb / 1000:.0f}k"
-                 + ("" if a_bound else f" ({'> ' * b_bound}{sb / sa:.0f}x)"))
+                 + ("" if a_bound else f" ({'> ' * b_bound}{ratio(sb / sa)}x)"))
     return (f"| {claim} | {task} | `{a}` − `{b}` ({len(fa)} vs {len(fb)} seeds) | "
             f"{plot_results.estimate([fa, fb], '+')}{speed} | [details]({link}) |")
 
