@@ -9,6 +9,7 @@
     python plot_results.py results/stack2_confirm --only margin1 bc-only --smooth 5 --name decay   # some, smoothed
     python plot_results.py results/stack3 --only margin1 no-bc --steps 750000   # runs of any length, to 750k
     python plot_results.py results/stack3 --only margin1 --leave-out margin1-lra1e-4   # some of a prefix's
+    python plot_results.py results/stack2_confirm --finished   # without the seeds still training
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
 <folder>/success.png (median test success over seeds against env steps, with the min-max band) and
@@ -29,6 +30,8 @@ import numpy as np
 TARGET = 0.9          # the default success level of the tables (FetchPickAndPlace's goal; --target)
 WINDOW = 5            # consecutive evaluations averaged before comparing with TARGET
 ORDER = ("oe", "her", "no-bc", "no-qfilter", "no-resets", "bc-only")
+TARGET_POLICY_SUFFIX = ", target policy"   # with_target_policies' name for a variant's target-policy curves
+LEGEND_COLUMNS_FROM = 8    # legend entries from which the legend below a figure takes two columns
 
 
 def read(path: str) -> dict:
@@ -50,7 +53,7 @@ def with_target_policies(variants: dict) -> dict:
         tested = {seed: {**r, "test_success": r["test_success_target"]} for seed, r in runs.items()
                   if "test_success_target" in r}
         if tested:
-            out[f"{name}, target policy"] = tested
+            out[f"{name}{TARGET_POLICY_SUFFIX}"] = tested
     return out
 
 
@@ -72,6 +75,23 @@ def load(folder: str) -> dict:
     return dict(sorted(variants.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
 
 
+def in_flight(folder: str, variant: str, seed: str) -> bool:
+    """Whether the seed's run was still training when its curve was committed (results/run.sh's seed file
+    says IN FLIGHT): its last evaluation is where it had got to, not its final success."""
+    info = os.path.join(folder, variant, f"seed{seed}.txt")
+    if not os.path.exists(info):
+        return False
+    with open(info) as f:
+        return "IN FLIGHT" in f.read()
+
+
+def finished(folder: str, variants: dict) -> dict:
+    """The variants of a results folder without their seeds in flight (a variant left with none is left out)."""
+    kept = {name: {seed: r for seed, r in runs.items() if not in_flight(folder, name, seed)}
+            for name, runs in variants.items()}
+    return {name: runs for name, runs in kept.items() if runs}
+
+
 def up_to(variants: dict, steps: float) -> dict:
     """Every curve cut at `steps` env steps, so that runs of different lengths compare at one budget."""
     return {name: {seed: {k: v[r["env_steps"] <= steps] for k, v in r.items()} for seed, r in runs.items()}
@@ -90,16 +110,24 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None, 
          smooth: int = 1):
     """Median test success over seeds with a min-max band, each seed's curve first averaged over `smooth`
     consecutive evaluations; references: label -> level, drawn as dashed lines (for example a
-    demonstrator's own success rate)."""
+    demonstrator's own success rate). A variant's target-policy curves take its colour, dashed."""
+    from matplotlib import colormaps
     from matplotlib.figure import Figure      # no pyplot: no global backend or figure state touched
-    fig = Figure(figsize=(7, 5.5))
+    bases = list(dict.fromkeys(name.removesuffix(TARGET_POLICY_SUFFIX) for name in variants))
+    palette = colormaps["tab10" if len(bases) <= 10 else "tab20"].colors
+    colour = {base: palette[i % len(palette)] for i, base in enumerate(bases)}
+    columns = 2 if len(variants) + len(references or {}) >= LEGEND_COLUMNS_FROM else 1
+    legend_rows = -(-(len(variants) + len(references or {})) // columns)
+    fig = Figure(figsize=(7 + 3 * (columns - 1), 4.5 + 0.22 * legend_rows))
     ax = fig.subplots()
     for name, runs in variants.items():
         n = min(len(r["env_steps"]) for r in runs.values())
         steps = next(iter(runs.values()))["env_steps"][:n]
         s = np.stack([smoothed(r["test_success"][:n], smooth) for r in runs.values()])
-        line, = ax.plot(steps, np.median(s, 0), label=f"{name} (median of {len(runs)})")
-        ax.fill_between(steps, s.min(0), s.max(0), color=line.get_color(), alpha=0.15)
+        c = colour[name.removesuffix(TARGET_POLICY_SUFFIX)]
+        ax.plot(steps, np.median(s, 0), color=c, ls="--" if name.endswith(TARGET_POLICY_SUFFIX) else "-",
+                label=f"{name} (median of {len(runs)})")
+        ax.fill_between(steps, s.min(0), s.max(0), color=c, alpha=0.12)
     ax.axhline(target, color="grey", lw=0.8, ls=":")
     for label, level in (references or {}).items():
         ax.axhline(level, color="black", lw=1.0, ls="--", label=label)
@@ -107,9 +135,9 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None, 
     ax.set(xlabel="environment steps", ylabel=ylabel, ylim=(-0.02, 1.02), title=title)
     ax.grid(alpha=0.3)
     # below the axes, not inside them: a curve at 0 (HER alone on stacking) must stay visible
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize="small", frameon=False)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize="small", frameon=False, ncols=columns)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")     # "tight": the legend below the axes is kept whole
     return fig
 
 
@@ -266,6 +294,8 @@ def main(argv=None) -> int:
                    "(its seeds run with oe.py --test-target-policy), as variants of their own")
     p.add_argument("--steps", type=float, metavar="N", help="cut every curve at N env steps (compare runs "
                    "of different lengths at one budget: plot, table and final success)")
+    p.add_argument("--finished", action="store_true", help="leave out the seeds still training when their "
+                   "curve was committed (seed file: IN FLIGHT), whose last evaluation is no final success")
     p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
                    help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
     args = p.parse_args(argv)
@@ -288,6 +318,8 @@ def main(argv=None) -> int:
         return 2
     variants = {k: v for k, v in load(args.folder).items()
                 if k.startswith(tuple(args.only)) and not k.startswith(tuple(args.leave_out))}
+    if args.finished:
+        variants = finished(args.folder, variants)
     for extra in args.also:
         group, name = os.path.split(os.path.normpath(extra))
         runs = load(group).get(name)

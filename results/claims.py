@@ -103,25 +103,16 @@ ROWS = [
 SPEED_TARGET = 0.5
 
 
-def in_flight(folder: str, variant: str, seed: str) -> bool:
-    """Whether the seed's run was still training when its curve was committed (results/run.sh's seed file)."""
-    info = os.path.join(HERE, folder, variant, f"seed{seed}.txt")
-    if not os.path.exists(info):
-        return False
-    with open(info) as f:
-        return "IN FLIGHT" in f.read()
-
-
 def runs(spec: str, budget: int | None = None) -> dict:
     """The finished seeds of "folder/variant" (a claim compares final success; runs in flight are left out,
     unless they have reached the budget), each cut at the budget when there is one."""
     folder, variant = spec.removesuffix(TARGET_POLICY).split("/")
     seeds = {seed: r for seed, r in plot_results.load(os.path.join(HERE, folder))[variant].items()
-             if not in_flight(folder, variant, seed) or (budget is not None and r["env_steps"][-1] >= budget)}
+             if not plot_results.in_flight(os.path.join(HERE, folder), variant, seed) or (budget is not None and r["env_steps"][-1] >= budget)}
     if budget is not None:
         seeds = plot_results.up_to({variant: seeds}, budget)[variant]
     if spec.endswith(TARGET_POLICY):
-        return plot_results.with_target_policies({variant: seeds})[f"{variant}, target policy"]
+        return plot_results.with_target_policies({variant: seeds})[variant + plot_results.TARGET_POLICY_SUFFIX]
     return seeds
 
 

@@ -147,3 +147,15 @@ def test_an_estimate_from_one_seed_on_a_side_is_written_without_an_interval():
     assert plot_results.estimate([[0.8, 0.6], [0.2]], "+") == "+0.50 (no interval from 1 seed)"
     assert plot_results.estimate([[0.4]]) == "0.40 (no interval from 1 seed)"
     assert plot_results.estimate([[0.8, 0.6], [0.2, 0.2]], "+") == "+0.50 [+0.40, +0.60]"
+
+
+def test_finished_leaves_out_the_seeds_whose_seed_file_says_they_were_still_training(tmp_path):
+    for variant in ("done", "training"):
+        write_rising_run(tmp_path / "g" / variant)
+    (tmp_path / "g" / "done" / "seed0.txt").write_text("wall:    3600 s (this invocation)\n")
+    (tmp_path / "g" / "training" / "seed0.txt").write_text("wall:    IN FLIGHT since then, 60 s so far\n")
+    assert plot_results.main([str(tmp_path / "g"), "--finished"]) == 0
+    table = (tmp_path / "g" / "summary.md").read_text()
+    assert "| done | 0 |" in table and "training" not in table
+    assert plot_results.main([str(tmp_path / "g")]) == 0                   # without it every curve counts
+    assert "| training | 0 |" in (tmp_path / "g" / "summary.md").read_text()
