@@ -84,7 +84,8 @@ ROWS = [
      "stack2_confirm/no-qfilter-lra3e-4-wd0.1-tnoise0.2", "results/stack2_confirm/README.md", 1_000_000),
     ("Q-filter ablation", "FetchStack2, the same, target policies",
      "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY,
-     "stack2_confirm/no-qfilter-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY, "results/stack2_confirm/README.md", 1_000_000),
+     "stack2_confirm/no-qfilter-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY, "results/stack2_confirm/README.md",
+     1_000_000),
     ("BC ablation (Fig. 5)", "FetchStack3 (step reward), 750k steps, the same without the BC loss, target policies",
      STACK3 + TARGET_POLICY, "stack3/no-bc-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos" + TARGET_POLICY,
      "results/stack3/README.md", 750_000),
@@ -107,8 +108,10 @@ def runs(spec: str, budget: int | None = None) -> dict:
     """The finished seeds of "folder/variant" (a claim compares final success; runs in flight are left out,
     unless they have reached the budget), each cut at the budget when there is one."""
     folder, variant = spec.removesuffix(TARGET_POLICY).split("/")
-    seeds = {seed: r for seed, r in plot_results.load(os.path.join(HERE, folder))[variant].items()
-             if not plot_results.in_flight(os.path.join(HERE, folder), variant, seed) or (budget is not None and r["env_steps"][-1] >= budget)}
+    path = os.path.join(HERE, folder)
+    seeds = {seed: r for seed, r in plot_results.load(path)[variant].items()
+             if not plot_results.in_flight(path, variant, seed)
+             or (budget is not None and r["env_steps"][-1] >= budget)}
     if budget is not None:
         seeds = plot_results.up_to({variant: seeds}, budget)[variant]
     if spec.endswith(TARGET_POLICY):
