@@ -116,8 +116,9 @@ def plot(variants: dict, path: str, title: str, references: dict | None = None, 
     bases = list(dict.fromkeys(name.removesuffix(TARGET_POLICY_SUFFIX) for name in variants))
     palette = colormaps["tab10" if len(bases) <= 10 else "tab20"].colors
     colour = {base: palette[i % len(palette)] for i, base in enumerate(bases)}
-    columns = 2 if len(variants) + len(references or {}) >= LEGEND_COLUMNS_FROM else 1
-    legend_rows = -(-(len(variants) + len(references or {})) // columns)
+    entries = len(variants) + len(references or {})
+    columns = 2 if entries >= LEGEND_COLUMNS_FROM else 1
+    legend_rows = -(-entries // columns)
     fig = Figure(figsize=(7 + 3 * (columns - 1), 4.5 + 0.22 * legend_rows))
     ax = fig.subplots()
     for name, runs in variants.items():

@@ -16,8 +16,9 @@ def project_commit(tmp_path, docs_mb=0):
     docs_mb of figures in docs/ (extracted before most of the code, as the real repository's are)."""
     repo = tmp_path / "repo"
     os.makedirs(repo / "results")
-    os.makedirs(repo / "docs")
-    (repo / "docs" / "figures.bin").write_bytes(os.urandom(docs_mb << 20))
+    if docs_mb:
+        os.makedirs(repo / "docs")
+        (repo / "docs" / "figures.bin").write_bytes(os.urandom(docs_mb << 20))
     for f in glob.glob(os.path.join(ROOT, "*.py")):
         shutil.copy(f, repo)
     shutil.copy(os.path.join(ROOT, "results", "run.sh"), repo / "results")
