@@ -9,6 +9,7 @@
     python plot_results.py results/stack2_confirm --only margin1 bc-only --smooth 5 --name decay   # some, smoothed
     python plot_results.py results/stack3 --only margin1 no-bc --steps 750000   # runs of any length, to 750k
     python plot_results.py results/stack3 --only margin1 --leave-out margin1-lra1e-4   # some of a prefix's
+    python plot_results.py results/stack3 --only her oe --leave-out her-   # 'her' itself, not 'her-...'
     python plot_results.py results/stack2_confirm --finished   # without the seeds still training
 
 reads <folder>/<variant>/seed<k>.csv (progress.csv files of oe.py runs), and writes
@@ -279,7 +280,8 @@ def main(argv=None) -> int:
     p.add_argument("--only", nargs="+", default=[""], metavar="PREFIX",
                    help="only the variants whose name starts with one of these")
     p.add_argument("--leave-out", nargs="+", default=[], metavar="PREFIX",
-                   help="not the variants whose name starts with one of these (after --only)")
+                   help="not the variants whose name starts with one of these (after --only); "
+                        "NAME- keeps NAME itself and leaves out the variants that extend it")
     p.add_argument("--smooth", type=int, default=1, metavar="N",
                    help="plot each seed's mean of N consecutive evaluations (the tables use 5)")
     p.add_argument("--name", default="", help="write <name>.png and <name>.md instead of success.png and summary.md")
