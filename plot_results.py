@@ -273,7 +273,7 @@ def write_between_markers(path: str, marker: str, text: str):
         f.write(head + f"<!-- {marker} -->\n" + text + "\n" + rest[rest.index(f"<!-- /{marker} -->"):])
 
 
-def main(argv=None) -> int:
+def parser():
     import argparse
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folder", nargs="?", default="results/pick_and_place")
@@ -301,7 +301,19 @@ def main(argv=None) -> int:
                    "curve was committed (seed file: IN FLIGHT), whose last evaluation is no final success")
     p.add_argument("--reference", action="append", default=[], metavar="LABEL=LEVEL",
                    help="a dashed line at a success level, e.g. 'demonstrator=0.37' (repeatable)")
-    args = p.parse_args(argv)
+    return p
+
+
+def outputs(args) -> list:
+    """The files a command writes: <folder>/speedup.md with --speedup, else its figure and then its table."""
+    if args.speedup:
+        return [os.path.join(args.folder, "speedup.md")]
+    png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
+    return [os.path.join(args.folder, png), os.path.join(args.folder, md)]
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
     if not 0 < args.target <= 1:
         print(f"error: --target is a success rate in (0, 1], got {args.target}", file=sys.stderr)
         return 2
@@ -349,19 +361,19 @@ def main(argv=None) -> int:
             print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)
             return 2
         text = speedup(variants, *args.speedup, targets=tuple(sorted({0.5, args.target})))
-        with open(os.path.join(args.folder, "speedup.md"), "w") as f:
+        with open(outputs(args)[0], "w") as f:
             f.write(text + "\n")
         print(text)
         return 0
-    png, md = (f"{args.name}.png", f"{args.name}.md") if args.name else ("success.png", "summary.md")
-    plot(variants, os.path.join(args.folder, png), " ".join(args.only).strip()
+    png, md = outputs(args)
+    plot(variants, png, " ".join(args.only).strip()
          or os.path.basename(os.path.normpath(args.folder)), references, args.target, args.smooth)
     missing = [v for v in (args.compare or ()) if v not in variants]
     if missing:
         print(f"error: no runs of {', '.join(missing)} under {args.folder}", file=sys.stderr)
         return 2
     text = summary(variants, args.target) + "\n\n" + intervals(variants, args.compare)
-    with open(os.path.join(args.folder, md), "w") as f:
+    with open(md, "w") as f:
         f.write(text + "\n")
     print(text)
     return 0

@@ -60,14 +60,9 @@ FIGURES = [
 ]
 
 
-def outputs(args: list) -> list:
-    """The files a plot_results command writes, relative to the repository's root."""
-    folder = args[0]
-    if "--speedup" in args:
-        return [os.path.join(folder, "speedup.md")]
-    name = args[args.index("--name") + 1] if "--name" in args else None
-    return [os.path.join(folder, f"{name}.png" if name else "success.png"),
-            os.path.join(folder, f"{name}.md" if name else "summary.md")]
+def outputs(figure: str) -> list:
+    """The files a figure's command writes, relative to the repository's root (plot_results.outputs)."""
+    return plot_results.outputs(plot_results.parser().parse_args(shlex.split(figure)))
 
 
 def draw(root: str, figures=FIGURES) -> None:
@@ -89,10 +84,10 @@ def changed(figures=FIGURES, tables_only: bool = False) -> list:
     with tempfile.TemporaryDirectory() as copy:
         shutil.copytree(os.path.join(ROOT, "results"), os.path.join(copy, "results"))
         draw(copy, figures)
-        made = [path for figure in figures for path in outputs(shlex.split(figure))]
-        return [path for path in made if not (tables_only and path.endswith(".png"))
-                and not (os.path.exists(os.path.join(ROOT, path))
-                         and filecmp.cmp(os.path.join(ROOT, path), os.path.join(copy, path), shallow=False))]
+        made = [path for figure in figures for path in outputs(figure)
+                if not (tables_only and path.endswith(".png"))]
+        return [path for path in made if not os.path.exists(os.path.join(ROOT, path))
+                or not filecmp.cmp(os.path.join(ROOT, path), os.path.join(copy, path), shallow=False)]
 
 
 def main(argv=None) -> int:

@@ -1,6 +1,5 @@
 """The committed figures' tables are what their commands (results/figures.py) make from the committed curves."""
 import os
-import shlex
 import sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results"))
@@ -14,5 +13,5 @@ def test_every_committed_summary_table_is_what_its_command_makes_from_the_commit
 
 def test_every_figure_in_the_list_is_committed_with_its_table():
     for figure in figures.FIGURES:
-        for path in figures.outputs(shlex.split(figure)):
+        for path in figures.outputs(figure):
             assert os.path.exists(os.path.join(figures.ROOT, path)), path
