@@ -23,8 +23,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 import plot_results  # noqa: E402
+from claims import STACK3, STACK3_LR1E4  # noqa: E402  (stage 3's two configurations, named once)
 
-STACK3_LR3E4 = "margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # stage 3's configuration (issue 25)
+STACK3_LR3E4, STACK3_LR1E4 = os.path.basename(STACK3), os.path.basename(STACK3_LR1E4)   # variants within results/stack3
 
 # plot_results.py's arguments, one figure each, paths relative to the repository's root
 FIGURES = [
@@ -55,7 +56,7 @@ FIGURES = [
     " --steps 750000 --target-policy --smooth 5 --target 0.5",
     f"results/stack3 --name screens --only {STACK3_LR3E4} margin1-lra1e-4 margin1-lra3e-4-wd1"
     f" --leave-out {STACK3_LR3E4}-no-resets --steps 750000 --target-policy --smooth 5 --target 0.5",
-    f"results/stack3 --name must_show --only margin1-lra1e-4-wd0.3-tnoise0.2-goalrel-normdemos {STACK3_LR3E4}"
+    f"results/stack3 --name must_show --only {STACK3_LR1E4} {STACK3_LR3E4}"
     f" her oe --leave-out {STACK3_LR3E4}- --target-policy --target 0.5 --smooth 5",
 ]
 
