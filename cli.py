@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 import demos
+import recipes
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
 from errors import one_line
@@ -38,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             typ = {"int": int, "float": float, "str": str, "int | None": int, "float | None": float}[f.type]
             p.add_argument(flag, type=typ, **kw)
+    p.add_argument("--recipe", metavar="NAME", help="train a recipe: a configuration that a README result rests on "
+                   "(python oe.py --recipes lists them); flags after it override it")
+    p.add_argument("--recipes", action="store_true", help="list the recipes, what each reached and its wall time")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue the run whose checkpoint is in RUN_DIR")
     p.add_argument("--play", metavar="CKPT", help="evaluate a checkpoint (file or run dir) and exit")
     p.add_argument("--video", metavar="FILE", help="with --play: render --video-episodes test episodes to an .mp4 "
@@ -283,7 +287,19 @@ def cli(main_fn=None, argv=None) -> int:
 
 
 def main(argv=None) -> int:
+    try:
+        recipe, argv = recipes.expand(sys.argv[1:] if argv is None else list(argv))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     args = build_parser().parse_args(argv)
+    if args.recipes:
+        print(recipes.listing())
+        return 0
+    if recipe and (args.play or args.resume):
+        raise UsageError(f"--recipe starts a training run; {'--play' if args.play else '--resume'} takes the "
+                         "saved run's own configuration")
+    if recipe:
+        print(f"recipe {recipe.name}: python oe.py {' '.join(argv)}", flush=True)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
     check_ranges(given)                 # in every mode: --play and --resume take flags too
     if args.video and not args.play:

@@ -6,7 +6,7 @@ import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OURS = {os.path.splitext(f)[0] for f in os.listdir(ROOT) if f.endswith(".py")}
-LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "hardware", "errors"}
+LEAVES = {"bitflip", "fetch_stack", "distributed", "demo_file", "plot_results", "hardware", "errors", "recipes"}
 BESIDE = {"runlog", "envs"}     # the run's files, and the envs by name, beside oe.py: they import only leaves
 
 
