@@ -20,8 +20,8 @@ from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
 from errors import one_line
 from hardware import native_bf16_matmuls
-from runlog import check_writable, write_atomically
-from oe import (CHECKPOINT, Config, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
+from runlog import NORMALISERS, check_writable, is_policy, policy_state, write_atomically
+from oe import (CHECKPOINT, Agent, Config, DQNAgent, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
                 rollout, success_text, summarise_episodes, train)
 
 
@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", metavar="FILE", help="with --play: render --video-episodes test episodes to an .mp4 "
                    "or .gif (border green on success, red on failure) instead of scoring")
     p.add_argument("--video-episodes", type=int, default=3, help="episodes in the --video")
+    p.add_argument("--export-policy", nargs=2, metavar=("CKPT", "FILE"), help="write the policy of a checkpoint "
+                   "(its acting networks, normalisers and config; no replay buffer) to FILE, for --play")
     p.add_argument("--target-policy", action="store_true", help="with --play or --video: the target networks "
                    "act (the Polyak average the critic's targets use) instead of the trained ones")
     return p
@@ -242,6 +244,10 @@ def play_checkpoint(ckpt: dict, path: str, given: dict, target_policy: bool = Fa
 def load_agent(run: Run, ckpt: dict, path: str, target_policy: bool = False):
     """The checkpoint's networks and normalisers into run.agent, or one line saying why they do not fit.
     target_policy: run.agent becomes its target policy (Agent.target_policy: the Polyak average theta' acts)."""
+    acting = run.agent.POLICY[1 if target_policy else 0]
+    missing = [k for k in (acting,) + NORMALISERS if k not in ckpt["agent"]]
+    if missing:     # nothing may act with freshly initialised weights in the checkpoint's name
+        raise UsageError(f"checkpoint {path} holds no {', '.join(missing)}: it has no policy to play")
     try:
         run.agent.load_state_dict(ckpt["agent"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as e:
@@ -267,6 +273,22 @@ def play_video(path: str, given: dict, video_path: str, episodes: int, target_po
                                               progress=given.get("progress", True))
     write_atomically(video_path, lambda tmp: video.write(tmp, frames), "video")
     return successes
+
+
+def export_policy(path: str, out: str, given: dict) -> int:
+    """--export-policy CKPT FILE: the checkpoint's policy alone (runlog.policy_state), refused over an
+    existing file; the run it came from is untouched."""
+    if given:
+        raise UsageError("--export-policy copies a checkpoint's policy as it is; it takes no training flags")
+    if os.path.exists(out):
+        raise UsageError(f"{out} exists; choose another name (policy files are never overwritten)")
+    check_writable(out, "policy file")
+    ckpt = checkpoint_for(path, given)
+    acting = (DQNAgent if "n_actions" in ckpt["dims"] else Agent).POLICY      # as make_agent chooses
+    write_atomically(out, lambda tmp: torch.save(policy_state(ckpt, acting), tmp), "policy file")
+    print(f"{out}: the policy of {path} ({ckpt['env_id']}, epoch {ckpt['epoch']}, {ckpt['env_steps']:,} env steps), "
+          f"{os.path.getsize(out) / 1e6:.1f} MB")
+    return 0
 
 
 def cli(main_fn=None, argv=None) -> int:
@@ -306,6 +328,8 @@ def main(argv=None) -> int:
         raise UsageError("--video renders a saved policy: give it with --play RUN_DIR")
     if args.target_policy and not args.play:
         raise UsageError("--target-policy chooses which saved policy --play tests: give it with --play RUN_DIR")
+    if args.export_policy:
+        return export_policy(*args.export_policy, given)
     if args.play and args.video:
         if os.path.splitext(args.video)[1].lower() not in (".mp4", ".gif"):
             raise UsageError(f"--video writes .mp4 or .gif, not {args.video}")
@@ -327,6 +351,9 @@ def main(argv=None) -> int:
         return 0
     if args.resume:
         ckpt = checkpoint_for(args.resume, given)
+        if is_policy(ckpt):
+            raise UsageError(f"{args.resume} is a policy file: it plays (--play), but holds no replay buffer, "
+                             "critic or optimiser to resume training from")
         saved = ckpt["config"]
         defaults = {f.name: f.default for f in dataclasses.fields(Config)}   # a field newer than the checkpoint
         for k, v in given.items():

@@ -57,6 +57,8 @@ DIAGNOSIS_SEED = 0           # the minibatches of table 1 are the same on every 
 def restore(path: str) -> oe.Run:
     """The run as it was when its checkpoint was written: networks, buffer, demonstrations."""
     ckpt = cli.checkpoint_for(path, {})
+    if cli.is_policy(ckpt):
+        raise oe.UsageError(f"{path} is a policy file: it holds no critic or replay buffer to diagnose")
     cfg = oe.Config(**ckpt["config"])
     if cfg.bc_only:
         raise oe.UsageError(f"{path} is a BC-alone run: it has no critic to diagnose")

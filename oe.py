@@ -633,6 +633,7 @@ class Agent:
 
     NETWORKS = ("actor", "critic", "actor_targ", "critic_targ")
     OPTIMISERS = ("actor_opt", "critic_opt")
+    POLICY = ("actor", "actor_targ")        # what acts (theta and theta'): all that a policy file keeps
 
     def state_dict(self) -> dict:
         return {name: getattr(self, name).state_dict() for name in self.NETWORKS + self.OPTIMISERS + ("o_norm", "g_norm")}
@@ -649,6 +650,7 @@ class DQNAgent(Agent):
 
     NETWORKS = ("q", "q_targ")
     OPTIMISERS = ("q_opt",)
+    POLICY = ("q", "q_targ")
 
     def __init__(self, cfg: Config, dims: dict, r_min: float, ag_in_o: slice | None = None):
         self.init_inputs(cfg, dims, r_min, ag_in_o)

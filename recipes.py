@@ -54,7 +54,8 @@ RECIPES = {r.name: r for r in (
 
 def expand(argv: list[str]) -> tuple[Recipe | None, list[str]]:
     """argv with `--recipe NAME` (or `--recipe=NAME`) replaced by the recipe's flags, less those that argv
-    gives itself (which override them: the expanded command is the one that runs). Raises ValueError (a one-line message) for an unknown name."""
+    gives itself (which override them: the expanded command is the one that runs). Raises ValueError (a
+    one-line message) for an unknown name."""
     for i, arg in enumerate(argv):
         if arg == "--recipe" or arg.startswith("--recipe="):
             name = arg.split("=", 1)[1] if "=" in arg else (argv[i + 1] if i + 1 < len(argv) else "")

@@ -210,6 +210,23 @@ def log_tensorboard(writer, row: dict):
 
 
 CHECKPOINT_KEYS = ("config", "env_id", "dims", "epoch", "env_steps", "optim_steps", "history", "agent")
+POLICY_KIND = "policy"      # a checkpoint's "kind" when it holds only what acts (policy_state)
+NORMALISERS = ("o_norm", "g_norm")
+
+
+def policy_state(ckpt: dict, acting: tuple) -> dict:
+    """What --play needs of a checkpoint and nothing more: the acting networks (theta and its target
+    theta'), the normalisers, the config and the curve; no replay buffer, critic or optimiser state, so a
+    few MB instead of hundreds. It loads through load_checkpoint, like the checkpoint it came from."""
+    missing = [k for k in acting + NORMALISERS if k not in ckpt["agent"]]
+    if missing:
+        raise UsageError(f"the checkpoint holds no {', '.join(missing)}: there is no policy in it to keep")
+    return {**{k: ckpt[k] for k in CHECKPOINT_KEYS}, "format": CHECKPOINT_FORMAT, "kind": POLICY_KIND,
+            "agent": {k: ckpt["agent"][k] for k in acting + NORMALISERS}}
+
+
+def is_policy(ckpt: dict) -> bool:
+    return ckpt.get("kind") == POLICY_KIND
 DIMS_KEYS = ("o", "g", "u", "T")
 
 
