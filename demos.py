@@ -328,11 +328,15 @@ def demonstrator_video(args) -> int:
     return 0
 
 
+RECORDED_EPISODES = 100        # the paper's number of demonstrations
+VIDEO_EPISODES = 2             # a video of 100 would take minutes to render and megabytes to store
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="Write scripted demonstrations to a file.")
     p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace, FetchPush or FetchStack1 ... 6")
-    p.add_argument("--episodes", type=int, default=100, help="episodes to keep (successful ones unless "
-                   "--keep-failures or --success-rate < 1)")
+    p.add_argument("--episodes", type=int, help="episodes to keep (successful ones unless --keep-failures or "
+                   f"--success-rate < 1; default {RECORDED_EPISODES}), or to render with --video (default {VIDEO_EPISODES})")
     imp = Imperfections()
     p.add_argument("--noise", type=float, default=imp.noise, help="std of Gaussian noise on every action")
     p.add_argument("--slowdown", type=float, default=imp.slowdown, help="move this many times slower (>= 1)")
@@ -356,6 +360,10 @@ def main(argv=None) -> int:
     p.add_argument("--describe", metavar="FILE", help="instead, print a demo file's success rate and median "
                    "steps to success (for --env)")
     args = p.parse_args(argv)
+    if args.episodes is None:
+        args.episodes = VIDEO_EPISODES if args.video else RECORDED_EPISODES
+    if args.episodes < 1:
+        raise oe.UsageError("--episodes must be at least 1")
     if args.describe:
         env = oe.make_env(oe.Config(env=args.env, demos="none"))
         d = load(args.describe, oe.env_id(args.env), oe.env_dims(env))

@@ -5,12 +5,15 @@
     def my_mask(q_demo, q_pi): ...
     exercises.check("q_filter", my_mask)       # compares with oe.py on random inputs, says what is wrong
 
+    python exercises.py                        # lists the exercises and their tasks
+
 The reference solutions are oe.py's own functions (`exercises.check(name, exercises.reference(name))`
 passes, and CI runs exactly that), so the checks cannot drift from the code they teach. An answer
 with the wrong signature or shapes gets a one-line hint with the signature, never a traceback.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Callable
 
@@ -234,17 +237,29 @@ EXERCISES = {
 }
 
 
+def unknown(name: str) -> str:
+    return f"no exercise {name!r}; the exercises: {', '.join(EXERCISES)}"
+
+
 def show(name: str):
+    if name not in EXERCISES:
+        print(unknown(name))
+        return
     ex = EXERCISES[name]
     print(f"{name}: {ex.task}\n  write: {ex.signature}")
 
 
 def reference(name: str) -> Callable:
+    if name not in EXERCISES:
+        raise ValueError(unknown(name))
     return EXERCISES[name].reference
 
 
 def check(name: str, answer: Callable) -> bool:
     """Compare `answer` with oe.py's implementation; print what is wrong (or that it matches)."""
+    if name not in EXERCISES:
+        print(f"✗ {unknown(name)}")
+        return False
     ex = EXERCISES[name]
     try:
         ex.compare(answer, ex.reference)
@@ -257,3 +272,22 @@ def check(name: str, answer: Callable) -> bool:
         return False
     print(f"✓ {name}: matches oe.py")
     return True
+
+
+def main(argv: list[str]) -> int:
+    """`python exercises.py`: every exercise with its task; `python exercises.py NAME`: that one."""
+    if argv:
+        if argv[0] not in EXERCISES:
+            print(f"error: {unknown(argv[0])}", file=sys.stderr)
+            return 2
+        show(argv[0])
+        return 0
+    for name, ex in EXERCISES.items():
+        print(f"{name}: {ex.task}")
+    print("\nTo do one: in Python (or notebooks/), `import exercises; exercises.show(NAME)` prints what to write;\n"
+          "write the function, then `exercises.check(NAME, your_function)` compares it with oe.py's on random inputs.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

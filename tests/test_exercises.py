@@ -49,3 +49,20 @@ def test_an_answer_with_the_wrong_signature_gets_a_one_line_hint_not_a_traceback
     out = capsys.readouterr().out
     assert out.startswith(f"✗ {name}: calling your answer failed (TypeError") and "write:" in out
     assert out.count("\n") == 1
+
+
+def test_python_exercises_py_lists_every_exercise_with_its_task_and_how_to_check_one():
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, exercises.__file__], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0
+    for name, ex in exercises.EXERCISES.items():
+        assert f"{name}: {ex.task}" in out.stdout
+    assert "exercises.check(NAME" in out.stdout
+
+
+def test_an_unknown_exercise_is_one_line_naming_the_known_ones(capsys):
+    exercises.show("qfilter")
+    assert exercises.check("qfilter", lambda qd, qp: qd > qp) is False
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 and all("no exercise 'qfilter'; the exercises: " in li and "q_filter" in li for li in lines)

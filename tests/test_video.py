@@ -32,12 +32,12 @@ def test_a_video_of_a_short_fetch_reach_policy_has_one_frame_per_step_and_reset(
     assert again.returncode == 2 and "exists" in again.stderr    # never overwritten
 
 
-def test_a_demonstrator_gif_shows_success_as_a_green_border(tmp_path):
-    out = run("demos.py", "--env", "FetchPickAndPlace", "--episodes", "1", "--video", str(tmp_path / "d.gif"),
-              cwd=tmp_path)
+def test_a_demonstrator_gif_of_two_episodes_unless_told_shows_success_as_a_green_border(tmp_path):
+    out = run("demos.py", "--env", "FetchPickAndPlace", "--video", str(tmp_path / "d.gif"), cwd=tmp_path)
     assert out.returncode == 0, out.stderr
+    assert "demonstrator video, 2 episodes" in out.stdout
     frames = imageio.v3.imread(str(tmp_path / "d.gif"))
-    assert frames.shape[0] == 51
+    assert frames.shape[0] == 2 * 51
     corner = frames[-1, 1, 1].astype(int)
     assert np.abs(corner - video.SUCCESS_RGB).max() < 40          # the demonstrator succeeds: green
 
