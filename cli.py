@@ -365,8 +365,12 @@ def main(argv=None) -> int:
         run_dir = args.resume if os.path.isdir(args.resume) else os.path.dirname(args.resume) or "."
         cfg = Config(**{**saved, **{k: given[k] for k in given if k in RESUME_MAY_CHANGE}, "run_dir": run_dir})
         check_device(cfg.device)
+        if ckpt["epoch"] >= cfg.epochs:
+            print(f"{args.resume} is trained to epoch {ckpt['epoch']} of {cfg.epochs}: nothing to do; to train it "
+                  f"further, give the epochs it should reach: --resume {args.resume} --epochs {ckpt['epoch'] + 10}")
+            return 0
         if world()[0] == 0:
-            print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']}", flush=True)
+            print(f"resuming {cfg.run_dir} at epoch {ckpt['epoch']} of {cfg.epochs}", flush=True)
             demos.ensure_cached(cfg)
         barrier()
         train(cfg, resume=ckpt)

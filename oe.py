@@ -852,7 +852,7 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
         check_finite(run, row)
         state = run.state_dict()                    # every worker takes part: it gathers their buffers
         if writer:
-            print(epoch_summary(row), flush=True)
+            print(epoch_summary(row, cfg.epochs), flush=True)
             # the checkpoint first: the logs are made from its history, so a resume rewrites them if
             # they fail; the other order could leave progress.csv an epoch ahead of the checkpoint
             save_checkpoint(state, os.path.join(cfg.run_dir, CHECKPOINT))

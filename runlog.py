@@ -42,7 +42,10 @@ def summarise_episodes(success: np.ndarray, first_success: np.ndarray) -> dict:
 
 
 def _progress(it, desc: str, enabled: bool):
-    if not enabled:
+    """A progress bar over one epoch's cycles, only on a terminal: a redirected log gets the epoch lines
+    alone, not the bar's carriage returns."""
+    import sys
+    if not (enabled and sys.stderr.isatty()):
         return it
     from tqdm import tqdm
     return tqdm(it, desc=desc, leave=False, dynamic_ncols=True)
@@ -230,7 +233,15 @@ def is_policy(ckpt: dict) -> bool:
 DIMS_KEYS = ("o", "g", "u", "T")
 
 
-def epoch_summary(row: dict) -> str:
+def duration_text(seconds: float) -> str:
+    """'45s', '12m', '3h05m': as long as the figure needs, no longer."""
+    minutes = round(seconds / 60)
+    return f"{seconds:.0f}s" if seconds < 60 else f"{minutes}m" if minutes < 60 else f"{minutes // 60}h{minutes % 60:02d}m"
+
+
+def epoch_summary(row: dict, epochs: int | None = None) -> str:
+    """The epoch's line of the log; with epochs (the run's total), the whole run's estimated time left, at
+    the mean pace of the epochs so far."""
     parts = [f"epoch {row['epoch']:3d}", f"steps {row['env_steps']:8d}", f"test {row['test_success']:.3f}",
              f"train {row['train_success']:.3f}"]
     if not math.isnan(row["test_success_target"]):
@@ -243,7 +254,10 @@ def epoch_summary(row: dict) -> str:
         parts.append(f"demo-resets {row['demo_reset_frac']:.2f}")
     if not math.isnan(row["own_episodes_in_demo_buffer"]):
         parts.append(f"own-in-R_D {row['own_episodes_in_demo_buffer']:.0f}")
-    return "  ".join(parts + [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"])
+    parts += [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"]
+    if epochs is not None and row["epoch"] < epochs:
+        parts.append(f"~{duration_text(row['wall_s'] / row['epoch'] * (epochs - row['epoch']))} left")
+    return "  ".join(parts)
 
 
 def write_logs(run):

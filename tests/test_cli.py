@@ -366,3 +366,22 @@ def test_tensorboard_event_files_hold_the_same_per_epoch_figures_as_the_csv(tmp_
         assert [s for s, _ in logged] == [int(r["env_steps"]) for r in csv_rows], key
         np.testing.assert_allclose([v for _, v in logged], [float(r[key]) for r in csv_rows], rtol=1e-6)
     assert "bc_loss" not in events.Tags()["scalars"]          # not logged by this run (no demos): not written
+
+
+def test_a_redirected_log_has_one_line_per_epoch_with_the_runs_time_left_and_no_progress_bar(tmp_path):
+    out = run_cli(*[a for a in TINY if a != "--no-progress"], "--epochs", "3", "--run-dir", str(tmp_path / "r"))
+    assert out.returncode == 0, out.stderr
+    assert "\r" not in out.stdout + out.stderr
+    epochs = [line for line in out.stdout.splitlines() if line.startswith("epoch")]
+    assert len(epochs) == 3
+    assert all(" left" in line for line in epochs[:2]) and " left" not in epochs[2]
+
+
+def test_resuming_a_finished_run_says_so_and_how_to_extend_it(tmp_path):
+    run_dir = str(tmp_path / "r")
+    assert run_cli(*TINY, "--epochs", "1", "--run-dir", run_dir).returncode == 0
+    out = run_cli("--resume", run_dir)
+    assert out.returncode == 0
+    assert out.stdout.strip() == (f"{run_dir} is trained to epoch 1 of 1: nothing to do; to train it further, "
+                                  f"give the epochs it should reach: --resume {run_dir} --epochs 11")
+    assert rows(run_dir)[-1]["epoch"] == "1"
