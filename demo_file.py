@@ -33,6 +33,7 @@ import json
 import os
 import pickle
 import re
+import shutil
 import warnings
 import zipfile
 from dataclasses import dataclass
@@ -381,15 +382,25 @@ def write_minari(dataset_id: str, demos: Demos, rewards: np.ndarray, is_success:
         actions=demos.u[e], rewards=list(rewards[e]), terminations=[False] * T, truncations=[False] * (T - 1) + [True],
         infos={"is_success": is_success[e].astype(bool), **{k: v[e] for k, v in states.items()}})
         for e in range(E)]
-    with warnings.catch_warnings():     # Minari asks for an author's name and email: not ours to invent
-        warnings.simplefilter("ignore", UserWarning)
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id, episodes, env=env_spec, eval_env=env_spec, observation_space=observation_space,
-            action_space=box(demos.u.shape[2:], -ACTION_LIMIT, ACTION_LIMIT),
-            algorithm_name=demos.meta.get("demonstrator", "demonstrations"), code_permalink="demos.py of this project",
-            description=f"{E} demonstrations of {demos.meta.get('env_id', '?')} in oe.py's layout (simulator states "
-                        f"{'in the infos' if states else 'absent'})")
-    dataset.storage.update_metadata({MINARI_META_KEY: json.dumps(demos.meta)})
+    namespace = os.path.dirname(path) if "/" in dataset_id else None
+    new_namespace = namespace is not None and not os.path.exists(namespace)
+    try:
+        with warnings.catch_warnings():     # Minari asks for an author's name and email: not ours to invent
+            warnings.simplefilter("ignore", UserWarning)
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id, episodes, env=env_spec, eval_env=env_spec, observation_space=observation_space,
+                action_space=box(demos.u.shape[2:], -ACTION_LIMIT, ACTION_LIMIT),
+                algorithm_name=demos.meta.get("demonstrator", "demonstrations"),
+                code_permalink="demos.py of this project",
+                description=f"{E} demonstrations of {demos.meta.get('env_id', '?')} in oe.py's layout (simulator "
+                            f"states {'in the infos' if states else 'absent'})")
+        dataset.storage.update_metadata({MINARI_META_KEY: json.dumps(demos.meta)})
+    except Exception as e:      # nothing half-written may stay behind to block the name
+        shutil.rmtree(path, ignore_errors=True)
+        if new_namespace:
+            shutil.rmtree(namespace, ignore_errors=True)
+        raise DemoFileError(f"cannot write the Minari dataset {dataset_id} at {path} ({type(e).__name__}: {e}); "
+                            "nothing was left behind".splitlines()[0]) from None
     return path
 
 

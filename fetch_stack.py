@@ -253,5 +253,6 @@ class FetchStackEnv(gym.Env):
 
 for _n in range(1, MAX_BLOCKS + 1):
     if f"FetchStack{_n}-v0" not in gym.registry:
-        gym.register(f"FetchStack{_n}-v0", entry_point=FetchStackEnv, kwargs={"n_blocks": _n},
+        # the entry point by name, not the class: an env spec must be JSON (Minari stores it with a dataset)
+        gym.register(f"FetchStack{_n}-v0", entry_point="fetch_stack:FetchStackEnv", kwargs={"n_blocks": _n},
                      max_episode_steps=STEPS_PER_BLOCK * _n)

@@ -106,3 +106,35 @@ def test_a_dataset_that_would_construct_its_env_to_be_read_is_refused(pick_file)
     dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
     with pytest.raises(demo_file.DemoFileError, match="does not record its observation and action spaces"):
         demo_file.load("minari:oe/pick-v0", PICK, dims)
+
+
+@pytest.mark.parametrize("env", ["FetchStack2", "FetchStack3"])
+def test_a_stacking_minari_dataset_round_trips_and_trains(env, tmp_path):
+    gid = oe.env_id(env)
+    path = str(tmp_path / "stack.npz")
+    demos.save(path, *demos.record(gid, 2, seed=5))
+    name = f"oe/{env.lower()}-v0"
+    assert demos.main(["--env", env, "--from", path, "--to-minari", name]) == 0
+    dims = oe.env_dims(oe.make_env(oe.Config(env=env, demos="none")))
+    npz, mini = demo_file.load(path, gid, dims), demo_file.load("minari:" + name, gid, dims)
+    for key in ("o", "ag", "g", "u", "success"):
+        np.testing.assert_array_equal(getattr(mini, key), getattr(npz, key))
+    for key in demo_file.STATE_KEYS:
+        np.testing.assert_array_equal(mini.states[key], npz.states[key])
+    cfg = tiny("minari:" + name, env=env, n_demos=2, cycles=1, run_dir=str(tmp_path / "run"))
+    assert oe.train(cfg).env_steps == dims["T"] * cfg.num_envs
+
+
+def test_a_failed_minari_export_leaves_no_folder_behind(pick_file, tmp_path, monkeypatch):
+    import minari
+
+    def fail(*args, **kwargs):
+        os.makedirs(os.path.join(os.environ["MINARI_DATASETS_PATH"], "oe", "pick-v0", "data"))
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(minari, "create_dataset_from_buffers", fail)
+    with pytest.raises(demo_file.DemoFileError, match="nothing was left behind"):
+        demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"])
+    assert not os.path.exists(os.path.join(os.environ["MINARI_DATASETS_PATH"], "oe"))
+    monkeypatch.undo()
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    assert demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"]) == 0
