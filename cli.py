@@ -9,6 +9,7 @@ import argparse
 import dataclasses
 import math
 import os
+import re
 import sys
 
 import numpy as np
@@ -102,6 +103,35 @@ def method_name(cfg: Config) -> str:
         tweaks
 
 
+# Config fields that method_name already names, and those left out of a run dir's name: the seed has its own
+# part, and a run trained to more epochs, on another device or with other threads is the same run continued
+NAMED_BY_METHOD = {"env", "n_bits", "discrete_bitflip", "her", "bc", "qfilter", "resets", "bc_only", "bc_mean_kept",
+                   "qfilter_margin", "bc_half_life", "target_noise", "norm_demos_only", "lr_actor", "actor_weight_decay",
+                   "goal_relative", "self_imitation", "demo_hindsight"}
+NOT_IN_RUN_NAME = {"seed", "epochs", "run_dir", "progress", "torch_threads", "device"}
+
+
+def settings_name(cfg: Config) -> str:
+    """The part of the default run dir after the method: every other setting that differs from its default
+    ("-reset-prob0.5-precision-bf16"), so that no two runs of different settings share a directory."""
+    defaults, parts = Config(), []
+    for f in dataclasses.fields(Config):
+        value = getattr(cfg, f.name)
+        if f.name in NAMED_BY_METHOD | NOT_IN_RUN_NAME or value == getattr(defaults, f.name):
+            continue
+        if f.name == "demos" and value == "none":
+            continue                                    # method_name says it: her, ddpg, dqn
+        flag = f.name.replace("_", "-")
+        if isinstance(value, bool):
+            parts.append(flag if value else "no-" + flag)
+        elif isinstance(value, str):
+            stem = os.path.splitext(os.path.basename(value))[0] if f.name == "demos" and ":" not in value else value
+            parts.append(f"{flag}-{re.sub(r'[^A-Za-z0-9_.]+', '-', stem).strip('-.') or 'x'}")
+        else:
+            parts.append(f"{flag}{value:g}")
+    return "".join("-" + p for p in parts)
+
+
 def config_from_args(given: dict) -> Config:
     """A Config from explicitly given flags, refusing values and combinations that cannot work."""
     check_ranges(given)
@@ -165,7 +195,7 @@ def config_from_args(given: dict) -> Config:
                          "learnt by DQN, which has none (add --no-discrete-bitflip)")
     if not cfg.run_dir:
         name = cfg.env + (str(cfg.n_bits) if env_id(cfg.env) == "BitFlip-v0" else "")
-        cfg.run_dir = os.path.join("runs", f"{name}-{method_name(cfg)}-s{cfg.seed}")
+        cfg.run_dir = os.path.join("runs", f"{name}-{method_name(cfg)}{settings_name(cfg)}-s{cfg.seed}")
     return cfg
 
 

@@ -1,5 +1,6 @@
 """The command line: reproducible, resumable, and bad input is one line and a non-zero exit."""
 import csv
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -269,12 +270,27 @@ def test_runs_that_differ_in_one_setting_beyond_the_paper_get_different_default_
                {"demo_hindsight": True}]
     dirs = [cli.config_from_args(dict(base, **c)).run_dir for c in changes]
     assert len(set(dirs)) == len(dirs)
-    assert dirs[0] == os.path.join("runs", "FetchStack2-oe-qmargin1-s0")
-    bc = cli.config_from_args({"env": "FetchStack2", "demos": "x.npz", "bc_only": True, "goal_relative": True})
+    assert dirs[0] == os.path.join("runs", "FetchStack2-oe-qmargin1-demos-x-s0")
+    bc = cli.config_from_args({"env": "FetchStack2", "bc_only": True, "goal_relative": True})
     assert bc.run_dir == os.path.join("runs", "FetchStack2-bc-goalrel-s0")
-    hindsight = cli.config_from_args({"env": "FetchStack2", "demos": "x.npz", "bc_only": True, "demo_hindsight": True,
+    hindsight = cli.config_from_args({"env": "FetchStack2", "bc_only": True, "demo_hindsight": True,
                                       "her_strategy": "future"})     # its relabelling strategy: allowed with it
-    assert hindsight.run_dir == os.path.join("runs", "FetchStack2-bc-demohindsight-s0")
+    assert hindsight.run_dir == os.path.join("runs", "FetchStack2-bc-demohindsight-her-strategy-future-s0")
+
+
+@pytest.mark.parametrize("flags, name", [
+    (["--reset-prob", "0.5"], "FetchPickAndPlace-oe-reset-prob0.5-s0"),
+    (["--precision", "bf16"], "FetchPickAndPlace-oe-precision-bf16-s0"),
+    (["--test-target-policy"], "FetchPickAndPlace-oe-test-target-policy-s0"),
+    (["--demos", "my.npz", "--n-demos", "50"], "FetchPickAndPlace-oe-demos-my-n-demos50-s0"),
+    (["--demos", "minari:oe/pick-v0"], "FetchPickAndPlace-oe-demos-minari-oe-pick-v0-s0"),
+    (["--epochs", "3", "--no-progress", "--seed", "2"], "FetchPickAndPlace-oe-s2"),
+])
+def test_the_default_run_dir_names_every_setting_that_differs_from_its_default(flags, name):
+    """So that the README's commands, each one flag from the quick start's, never land in its directory."""
+    args = cli.build_parser().parse_args(flags)
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(cli.Config) if hasattr(args, f.name)}
+    assert cli.config_from_args(given).run_dir == os.path.join("runs", name)
 
 
 def test_a_full_1m_transition_fetch_buffer_checkpoints_in_about_136_mib(tmp_path):
