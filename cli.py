@@ -29,9 +29,16 @@ from oe import (CHECKPOINT, Agent, Config, DQNAgent, Run, TrainingFault, UsageEr
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose own errors (a value that does not parse, an unknown flag) are one-line UsageErrors,
+    reported as every other bad input is (cli), not the whole usage text."""
+
+    def error(self, message: str):
+        raise UsageError(f"{self.prog}: {message} (--help lists the flags)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = OneLineParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(Config):
         flag = "--" + f.name.replace("_", "-")
         kw = {"default": argparse.SUPPRESS, "help": f.metadata["help"]}
@@ -47,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--play", metavar="CKPT", help="evaluate a checkpoint (file or run dir) and exit")
     p.add_argument("--video", metavar="FILE", help="with --play: render --video-episodes test episodes to an .mp4 "
                    "or .gif (border green on success, red on failure) instead of scoring")
-    p.add_argument("--video-episodes", type=int, default=3, help="episodes in the --video")
+    p.add_argument("--video-episodes", type=int, help=f"episodes in the --video (default 3, at most {MAX_VIDEO_EPISODES})")
     p.add_argument("--export-policy", nargs=2, metavar=("CKPT", "FILE"), help="write the policy of a checkpoint "
                    "(its acting networks, normalisers and config; no replay buffer) to FILE, for --play")
     p.add_argument("--target-policy", action="store_true", help="with --play or --video: the target networks "
@@ -63,6 +70,13 @@ AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_m
 ABOVE_0 = ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps")
 IN_0_1 = ("polyak", "random_eps", "reset_prob")          # probabilities and the averaging weight: [0, 1]
 IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are clipped to r_min / (1 - gamma)
+# The largest value of each integer setting that a machine can hold (networks, buffers and batches of that size
+# fit in memory; seeds fit the generators), far above any run's: beyond it a setting is refused, not tried.
+AT_MOST = {"n_bits": 1_000, "epochs": 1_000_000, "cycles": 1_000_000, "num_envs": 256, "optim_steps": 100_000,
+           "test_episodes": 1_000_000, "hidden": 4_096, "layers": 32, "batch_size": 65_536, "buffer_size": 10_000_000,
+           "her_k": 1_000, "n_demos": 100_000, "demo_rows": 65_535, "torch_threads": 256, "self_imitation": 100_000,
+           "bc_half_life": 10**12, "seed": 2**32 - 1}
+MAX_VIDEO_EPISODES = 100    # each episode's frames are held in memory (~17 MB) until the video is written
 
 
 def check_ranges(given: dict):
@@ -78,6 +92,8 @@ def check_ranges(given: dict):
                                 (IN_0_1_OPEN, 0 <= v < 1, "in [0, 1)")):
             if name in group and not ok:
                 raise UsageError(f"{flag} must be {text}, got {v:g}")
+        if name in AT_MOST and v > AT_MOST[name]:
+            raise UsageError(f"{flag} must be at most {AT_MOST[name]:,}, got {v:,}")
 
 
 def method_name(cfg: Config) -> str:
@@ -338,9 +354,24 @@ def cli(main_fn=None, argv=None) -> int:
         return 130
 
 
+NON_FINITE = re.compile(r"-(inf|infinity|nan)", re.IGNORECASE)
+
+
+def joined_negative_values(argv: list[str]) -> list[str]:
+    """`--gamma -inf` as `--gamma=-inf`: argparse takes a word starting with '-' that is not a plain
+    negative number for a flag, so the value would not reach the range checks that refuse it in one line."""
+    out = []
+    for arg in argv:
+        if NON_FINITE.fullmatch(arg) and out and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv=None) -> int:
     try:
-        recipe, argv = recipes.expand(sys.argv[1:] if argv is None else list(argv))
+        recipe, argv = recipes.expand(joined_negative_values(sys.argv[1:] if argv is None else list(argv)))
     except ValueError as e:
         raise UsageError(str(e)) from None
     args = build_parser().parse_args(argv)
@@ -354,6 +385,9 @@ def main(argv=None) -> int:
         print(f"recipe {recipe.name}: python oe.py {' '.join(argv)}", flush=True)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
     check_ranges(given)                 # in every mode: --play and --resume take flags too
+    if args.video_episodes is not None and not args.video:
+        raise UsageError("--video-episodes sets how many episodes --video renders: give it with --video FILE")
+    args.video_episodes = 3 if args.video_episodes is None else args.video_episodes
     if args.video and not args.play:
         raise UsageError("--video renders a saved policy: give it with --play RUN_DIR")
     if args.target_policy and not args.play:
@@ -366,8 +400,8 @@ def main(argv=None) -> int:
         if os.path.exists(args.video):
             raise UsageError(f"{args.video} exists; choose another name (videos are never overwritten)")
         check_writable(args.video, "video")
-        if args.video_episodes < 1:
-            raise UsageError("--video-episodes must be at least 1")
+        if not 1 <= args.video_episodes <= MAX_VIDEO_EPISODES:
+            raise UsageError(f"--video-episodes must be in [1, {MAX_VIDEO_EPISODES}], got {args.video_episodes}")
         import video
         video.use_offscreen_gl()
         successes = play_video(args.play, given, args.video, args.video_episodes, args.target_policy)

@@ -332,3 +332,35 @@ def test_a_failed_checkpoint_write_names_the_epoch_and_leaves_the_logs_at_the_ch
     line = one_error_line(capsys.readouterr().err)
     assert line.startswith("error: epoch 2: cannot write checkpoint") and "that of epoch 1" in line
     assert len((d / "progress.csv").read_text().splitlines()) == 1 + 1      # header and epoch 1: no epoch ahead
+
+
+# -- integers too large to hold, argparse's own errors, flags that need another ------------------------
+
+def test_every_integer_setting_has_an_upper_bound_a_machine_can_hold():
+    import dataclasses
+    ints = {f.name for f in dataclasses.fields(oe.Config) if f.type in ("int", "int | None")}
+    assert ints == set(cli.AT_MOST)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--hidden", str(10**18)], "--hidden must be at most 4,096"),
+    (["--layers", str(10**18)], "--layers must be at most"),
+    (["--n-bits", str(10**18), "--env", "BitFlip"], "--n-bits must be at most"),
+    (["--buffer-size", str(10**18)], "--buffer-size must be at most"),
+    (["--batch-size", "1000000000"], "--batch-size must be at most"),
+    (["--num-envs", str(10**18)], "--num-envs must be at most"),
+    (["--self-imitation", str(10**18)], "--self-imitation must be at most"),
+    (["--torch-threads", str(10**18)], "--torch-threads must be at most"),
+    (["--seed", str(2**64)], "--seed must be at most"),
+    (["--play", "nowhere", "--seed", str(2**64)], "--seed must be at most"),
+    (["--epochs", "nan"], "argument --epochs: invalid int value: 'nan'"),
+    (["--gamma", "-inf"], "--gamma must be a finite number, got -inf"),
+    (["--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+    (["--video-episodes", "2"], "--video-episodes sets how many episodes --video renders"),
+    (["--play", "nowhere", "--video", "x.gif", "--video-episodes", "101"], "--video-episodes must be in [1, 100]"),
+])
+def test_a_value_no_machine_holds_or_argparse_refuses_is_one_line_exit_2_and_no_run_folder(args, says, tmp_path):
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "oe.py"), *args, "--run-dir", str(tmp_path / "run")],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and says in one_error_line(out.stderr), out.stderr
+    assert not os.path.exists(tmp_path / "run")
