@@ -98,3 +98,13 @@ def listing() -> str:
                   f"    {r.env_steps:,} env steps; success {r.success}; one core: {r.wall_fp32} fp32, "
                   f"{r.wall_bf16} bf16; measured in results/{', results/'.join(r.results)}", ""]
     return "\n".join(lines).rstrip()
+
+
+def table() -> str:
+    """The README's recipes table (tests/test_readme.py checks that it is this)."""
+    rows = ["| recipe | what it trains | env steps | success | one core: fp32 / bf16 | measured in |",
+            "|---|---|---:|---|---|---|"]
+    rows += [f"| `{r.name}` | {r.what} | {r.env_steps:,} | {r.success} | {r.wall_fp32} / {r.wall_bf16} | "
+             + ", ".join(f"[{v}](results/{v.split('/')[0]}/)" for v in r.results) + " |"
+             for r in RECIPES.values()]
+    return "\n".join(rows)

@@ -2,7 +2,8 @@
 final success (the mean of a run's last 5 evaluations) between two variants, with the interquartile
 mean over seeds and its 95% stratified bootstrap interval (plot_results.bootstrap_ci).
 
-    python results/claims.py            # prints the markdown table that the README's Results holds
+    python results/claims.py --summary  # the README's claims table: each claim, the paper's form and beyond
+    python results/claims.py            # every comparison measured: the table of results/README.md
 
 "A beats B" holds where the interval lies above 0. With 2-3 seeds an interval is wide, and says so; with
 2 seeds a side it can be no wider than those seeds' spread, and a row with 1 seed on a side prints the
@@ -103,6 +104,69 @@ ROWS = [
 
 SPEED_TARGET = 0.5
 
+STACK2 = "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2"          # the stack2 recipe
+SAME = "same"      # a claims cell whose recipe is the paper's form itself
+
+# The README's claims table: each of the paper's claims on one task, the paper's form beside the recipe's
+# (or the best configuration measured beyond the paper, named in the task), each cell one comparison:
+# (A, B[, budget]) with B a variant or a (label, level) to beat; None where it was not run.
+# (claim, task, the paper's form, beyond the paper, the detail's link)
+SUMMARY = [
+    ("1. faster than RL alone (A − HER)", "FetchPickAndPlace, 100k steps", ("pick_and_place/oe", "pick_and_place/her"),
+     SAME, "results/pick_and_place/README.md"),
+    ("1. faster than RL alone (A − HER)", "FetchStack2, 500k steps; recipe stack2's target policy",
+     ("stack2/oe", "stack2/her"), (STACK2 + TARGET_POLICY, "stack2/her", 500_000), "results/stack2_confirm/README.md"),
+    ("1. faster than RL alone (A − HER)", "FetchStack3, step reward; the paper's form at 750k, recipe stack3's target "
+     "policy at 2.01M", ("stack3/oe", "stack3/her", 750_000), (STACK3_LR1E4 + TARGET_POLICY, "stack3/her", 2_010_000),
+     "results/stack3/README.md"),
+    ("2. beats BC alone (A − BC)", "FetchPickAndPlace, imperfect demos", ("imperfect/oe", "imperfect/bc-only"), SAME,
+     "results/imperfect/README.md"),
+    ("2. beats BC alone (A − BC)", "FetchStack2; the paper's form at 500k, recipe stack2 at 1M against BC with its decay, target policies",
+     ("stack2/oe", "stack2/bc-only"), (STACK2 + TARGET_POLICY, "stack2_confirm/bc-only-lra3e-4-wd0.1" + TARGET_POLICY),
+     "results/stack2_confirm/README.md"),
+    ("3. beats its demonstrator (A vs it)", "FetchPickAndPlace, imperfect demos", ("imperfect/oe", ("it", 0.44)), SAME,
+     "results/imperfect/README.md"),
+    ("3. beats its demonstrator (A vs it)", "FetchStack2, a demonstrator that gives up in 40%, 300k; beyond: the best "
+     "measured there (goal-relative, demo hindsight), target policy", ("stack2_giveups/oe", ("it", 0.61)),
+     ("stack2_giveups/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-demohindsight" + TARGET_POLICY, ("it", 0.61)),
+     "results/stack2_giveups/README.md"),
+    ("Q-filter (A − without it)", "FetchPickAndPlace, imperfect demos", ("imperfect/oe", "imperfect/no-qfilter"), SAME,
+     "results/imperfect/README.md"),
+    ("Q-filter (A − without it)", "FetchStack2; recipe stack2 at 1M, target policies", ("stack2/oe", "stack2/no-qfilter"),
+     (STACK2 + TARGET_POLICY, "stack2_confirm/no-qfilter-lra3e-4-wd0.1-tnoise0.2" + TARGET_POLICY, 1_000_000),
+     "results/stack2_confirm/README.md"),
+    ("Fig. 5: BC loss (A − without it)", "FetchStack3, step reward, 750k; the stack3 configuration at lr 3e-4, target policies",
+     None, (STACK3 + TARGET_POLICY, "stack3/no-bc-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos" + TARGET_POLICY, 750_000),
+     "results/stack3/README.md"),
+    ("Fig. 5: resets (A − without them)", "FetchStack3, the same", None,
+     (STACK3 + TARGET_POLICY, "stack3/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos-no-resets" + TARGET_POLICY,
+      750_000), "results/stack3/README.md"),
+]
+
+
+def cell(comparison) -> str:
+    """One comparison of the claims table as its cell: the difference with its interval and the seeds, or
+    the success against the level to beat."""
+    if comparison is None:
+        return "not run"
+    if comparison == SAME:
+        return "= the paper's form"
+    a, b, budget = (*comparison, None)[:3]
+    fa = plot_results.final_success(runs(a, budget))
+    if isinstance(b, tuple):
+        return f"{plot_results.estimate([fa])} vs {b[1]:.2f} ({len(fa)} seeds)"
+    fb = plot_results.final_success(runs(b, budget))
+    one = " (no interval from 1 seed)"
+    estimate = plot_results.estimate([fa, fb], "+")
+    return estimate.removesuffix(one) + f" ({len(fa)} v {len(fb)} seeds{', no interval' if one in estimate else ''})"
+
+
+def summary() -> str:
+    """The README's claims table (SUMMARY); the full one, every comparison measured, is table()."""
+    lines = ["| the paper's claim | task | the paper's form | beyond the paper | |", "|---|---|---:|---:|---|"]
+    return "\n".join(lines + [f"| {claim} | {task} | {cell(paper)} | {cell(beyond)} | [details]({link}) |"
+                              for claim, task, paper, beyond, link in SUMMARY])
+
 
 def runs(spec: str, budget: int | None = None) -> dict:
     """The finished seeds of "folder/variant" (a claim compares final success; runs in flight are left out,
@@ -141,9 +205,10 @@ def row(claim, task, a, b, link, budget=None) -> str:
 
 
 def table() -> str:
+    """Every comparison (ROWS), as results/README.md holds it: its links are relative to results/."""
     lines = ["| claim | task | comparison | final success, IQM difference [95% CI] | |", "|---|---|---|---:|---|"]
-    return "\n".join(lines + [row(*r) for r in ROWS])
+    return "\n".join(lines + [row(*r[:4], r[4].removeprefix("results/"), *r[5:]) for r in ROWS])
 
 
 if __name__ == "__main__":
-    print(table())
+    print(summary() if sys.argv[1:] == ["--summary"] else table())
