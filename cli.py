@@ -19,7 +19,7 @@ import demos
 import recipes
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
-from errors import one_line
+from errors import OneLineParser, one_line
 from hardware import native_bf16_matmuls
 from runlog import NORMALISERS, check_writable, is_policy, policy_state, write_atomically
 from oe import (CHECKPOINT, Agent, Config, DQNAgent, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
@@ -27,14 +27,6 @@ from oe import (CHECKPOINT, Agent, Config, DQNAgent, Run, TrainingFault, UsageEr
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse whose own errors (a value that does not parse, an unknown flag) are one-line UsageErrors,
-    reported as every other bad input is (cli), not the whole usage text."""
-
-    def error(self, message: str):
-        raise UsageError(f"{self.prog}: {message} (--help lists the flags)")
 
 
 def build_parser() -> argparse.ArgumentParser:

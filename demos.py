@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import os
 import sys
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ import mujoco
 import numpy as np
 
 import demo_file
+from errors import OneLineParser
 import oe
 from demo_file import ARRAY_KEYS, DEMO_SEED, STATE_KEYS, Demos, cache_path, load, save  # noqa: F401 (used by callers)
 
@@ -220,6 +222,9 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
     from tqdm import tqdm
     bar = tqdm(total=episodes, desc=f"recording {gid} demonstrations", leave=False, disable=not sys.stderr.isatty())
     while len(rows["success"]) < episodes:
+        if attempts >= MAX_ATTEMPTS_PER_EPISODE * episodes:
+            raise oe.UsageError(f"the demonstrator succeeded in {successes} of {attempts} attempts, short of the "
+                                f"{episodes} successful episodes asked for; make it less imperfect or --keep-failures")
         obs, _ = env.reset(seed=seed + attempts)
         policy = ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, T) if imperfect.any() else DEMONSTRATORS[gid]
         ep = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
@@ -329,11 +334,27 @@ def demonstrator_video(args) -> int:
 
 
 RECORDED_EPISODES = 100        # the paper's number of demonstrations
+MAX_EPISODES = 100_000         # each episode's arrays are held in memory until the file is written
+MAX_ATTEMPTS_PER_EPISODE = 50  # a demonstrator that succeeds in fewer than 1 in 50 is stopped, not left looping
+MAX_SEED = 2**32 - 1           # as oe.py's --seed (cli.AT_MOST)
 VIDEO_EPISODES = 2             # a video of 100 would take minutes to render and megabytes to store
 
 
+def check_demo_flags(args):
+    """Every numeric flag finite and in its range, in every mode, or a one-line UsageError naming it."""
+    for name in ("noise", "slowdown", "detour", "success_rate", "perturb"):
+        if not math.isfinite(getattr(args, name)):
+            raise oe.UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(args, name)}")
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        raise oe.UsageError(f"--episodes must be in [1, {MAX_EPISODES:,}], got {args.episodes}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise oe.UsageError(f"--seed must be in [0, {MAX_SEED:,}], got {args.seed}")
+    if args.noise < 0 or args.perturb < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
+        raise oe.UsageError("--noise, --perturb and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description="Write scripted demonstrations to a file.")
+    p = OneLineParser(description="Write scripted demonstrations to a file.")
     p.add_argument("--env", default="FetchPickAndPlace", help="FetchPickAndPlace, FetchPush or FetchStack1 ... 6")
     p.add_argument("--episodes", type=int, help="episodes to keep (successful ones unless --keep-failures or "
                    f"--success-rate < 1; default {RECORDED_EPISODES}), or to render with --video (default {VIDEO_EPISODES})")
@@ -362,8 +383,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.episodes is None:
         args.episodes = VIDEO_EPISODES if args.video else RECORDED_EPISODES
-    if args.episodes < 1:
-        raise oe.UsageError("--episodes must be at least 1")
+    check_demo_flags(args)
     if args.describe:
         env = oe.make_env(oe.Config(env=args.env, demos="none"))
         d = load(args.describe, oe.env_id(args.env), oe.env_dims(env))
@@ -392,14 +412,10 @@ def main(argv=None) -> int:
         return 0
     if not args.out and not args.to_minari:
         raise oe.UsageError("--out FILE or --to-minari NAME is required (or --describe FILE or --video FILE)")
-    if args.episodes < 1:
-        raise oe.UsageError("--episodes must be at least 1")
     if args.out and os.path.exists(args.out) and not args.force:
         raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
     if args.out:
         oe.check_writable(args.out, "demo file")          # before minutes of recording
-    if args.noise < 0 or args.perturb < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
-        raise oe.UsageError("--noise, --perturb and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
     imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
     arrays, meta = record(gid, args.episodes, args.seed, keep_failures=args.keep_failures or args.success_rate < 1,
                           imperfect=imperfect, perturb=args.perturb)

@@ -364,3 +364,28 @@ def test_a_value_no_machine_holds_or_argparse_refuses_is_one_line_exit_2_and_no_
                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and says in one_error_line(out.stderr), out.stderr
     assert not os.path.exists(tmp_path / "run")
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--seed", "-1", "--out", "x.npz"], "--seed must be in [0, 4,294,967,295], got -1"),
+    (["--slowdown", "nan", "--out", "x.npz"], "--slowdown must be a finite number"),
+    (["--noise", "inf", "--out", "x.npz"], "--noise must be a finite number"),
+    (["--perturb", "nan", "--out", "x.npz"], "--perturb must be a finite number"),
+    (["--detour", "inf", "--out", "x.npz"], "--detour must be a finite number"),
+    (["--episodes", "0", "--video", "x.gif"], "--episodes must be in [1, 100,000]"),
+    (["--episodes", "nan"], "argument --episodes: invalid int value"),
+])
+def test_every_demos_py_flag_is_range_checked_in_one_line_in_every_mode(args, says, tmp_path):
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "demos.py"), *args], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2 and says in one_error_line(out.stderr), out.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_demonstrator_that_almost_never_succeeds_is_stopped_in_one_line_not_left_looping(capsys, monkeypatch,
+                                                                                         tmp_path):
+    monkeypatch.setattr(demos, "MAX_ATTEMPTS_PER_EPISODE", 2)
+    monkeypatch.chdir(tmp_path)
+    message = cli_error(capsys, demos.main, ["--env", "FetchPickAndPlace", "--episodes", "1", "--slowdown", "50",
+                                             "--out", "never-written.npz"])
+    assert "succeeded in 0 of 2 attempts" in message and not os.path.exists("never-written.npz")
