@@ -70,3 +70,26 @@ def test_a_checkpoint_without_the_networks_that_act_is_refused_not_played_fresh(
         path = str(tmp_path / f"partial{len(kept)}.pt")
         torch.save({**ckpt, "agent": kept}, path)
         assert "has no policy to play" in one_line_error("--play", path)
+
+
+def shipped_policies() -> list[tuple[str, str, float]]:
+    """(file, 'actor' or 'target policy', figure) of every play that policies/README.md gives."""
+    import re
+    table = open(os.path.join(ROOT, "policies", "README.md")).read()
+    plays = []
+    for name, figures in re.findall(r"^\| `([\w-]+\.pt)` \|.*\| ([^|]*) \|$", table, re.M):
+        plays += [(name, who, float(x)) for who, x in re.findall(r"(actor|target policy) ([01]\.\d+)", figures)]
+    return plays
+
+
+def test_every_shipped_policy_file_is_listed_with_its_play():
+    files = sorted(f for f in os.listdir(os.path.join(ROOT, "policies")) if f.endswith(".pt"))
+    assert files and sorted({name for name, _, _ in shipped_policies()}) == files
+
+
+@pytest.mark.parametrize("name, who, figure", shipped_policies())
+def test_a_shipped_policy_plays_what_its_page_says_on_200_unseen_episodes(name, who, figure):
+    path = os.path.join(ROOT, "policies", name)
+    assert os.path.getsize(path) < 5e6
+    result = cli.play(path, {"test_episodes": 200, "seed": 999}, target_policy=who == "target policy")
+    assert abs(result["success"] - figure) <= 0.05, result      # within the binomial error of 200 episodes

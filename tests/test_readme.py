@@ -38,12 +38,36 @@ def test_the_quick_start_is_the_install_and_test_command_that_ci_runs():
     assert "pip install -r requirements.txt" in ci and "\npytest" in ci
 
 
-def test_the_results_table_is_the_one_results_claims_py_makes_from_the_committed_curves():
+def between(text: str, marker: str) -> str:
+    return text.split(f"<!-- {marker} -->\n")[1].split(f"<!-- /{marker} -->")[0].strip()
+
+
+def test_the_claims_tables_are_the_ones_results_claims_py_makes_from_the_committed_curves():
     sys.path.insert(0, os.path.join(ROOT, "results"))
     import claims
     readme = open(os.path.join(ROOT, "README.md")).read()
-    table = readme.split("<!-- results-table -->\n")[1].split("<!-- /results-table -->")[0].strip()
-    assert table == claims.table(), "refresh the README's results table: python results/claims.py"
+    assert between(readme, "claims-table") == claims.summary(), "refresh it: python results/claims.py --summary"
+    results = open(os.path.join(ROOT, "results", "README.md")).read()
+    assert between(results, "results-table") == claims.table(), "refresh results/README.md's: python results/claims.py"
+    assert len(claims.SUMMARY) <= 11
+
+
+def test_the_recipes_table_is_the_one_recipes_py_makes():
+    import recipes
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    assert between(readme, "recipes-table") == recipes.table()
+
+
+def test_the_readme_is_read_in_ten_minutes_and_names_no_machine_of_ours():
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    assert readme.count("\n") <= 200
+    pages = [os.path.join(ROOT, "README.md")] + [os.path.join(folder, f) for sub in ("docs", "notebooks")
+                                                   for folder, _, files in os.walk(os.path.join(ROOT, sub)) for f in files
+                                                   if f.endswith((".md", ".ipynb"))]
+    found = [(os.path.relpath(p, ROOT), m.group()) for p in pages
+             for m in re.finditer(r"~/oe-|OE_RUNS|OE_COMMIT|in progress|/root/|/work/|/tmp/oe-|[Ii]ssue \d+",
+                                  open(p).read())]
+    assert not found, found
 
 
 def test_a_claims_spec_ending_target_policy_reads_the_target_policys_curves():
