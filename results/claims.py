@@ -23,7 +23,7 @@ import plot_results  # noqa: E402
 
 TARGET_POLICY = " (target policy)"  # a spec ending so reads the target (Polyak-averaged) actor's curves
 
-STACK3 = "stack3/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # stage 3's configuration (issue 25)
+STACK3 = "stack3/margin1-lra3e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # the stack3 configuration at the actor's lr 3e-4
 STACK3_LR1E4 = "stack3/margin1-lra1e-4-wd0.3-tnoise0.2-goalrel-normdemos"   # the same, the actor's lr 1e-4: to 2M
 
 # (claim, task, folder A/variant, folder B/variant or a fixed level with its label, the detail's link[, budget])
@@ -56,7 +56,7 @@ ROWS = [
     ("beyond the paper vs the paper's form", "FetchStack2, perfect demos, 1M steps, margin 1 + lr 3e-4 + decay + target "
      "noise 0.2 against the paper's form (defaults, fp32)", "stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2",
      "stack2_confirm/oe", "results/stack2_confirm/README.md", 1_000_000),
-    ("2. beats BC alone", "FetchStack3 (step reward), 750k steps, stage 3's configuration (beyond the paper) against "
+    ("2. beats BC alone", "FetchStack3 (step reward), 750k steps, the stack3 configuration at lr 3e-4 (beyond the paper) against "
      "BC alone with the same decay and goal-relative inputs, target policies", STACK3 + TARGET_POLICY,
      "stack3/bc-only-lra3e-4-wd0.3-goalrel" + TARGET_POLICY, "results/stack3/README.md", 750_000),
     ("3. beats the demonstrator", "FetchPickAndPlace, imperfect demos", "imperfect/oe", ("demonstrator", 0.44),
