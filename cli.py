@@ -27,6 +27,17 @@ from oe import (CHECKPOINT, Agent, Config, DQNAgent, Run, TrainingFault, UsageEr
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
+# Settings beyond the paper that no recipe and no README claim uses, retired: (the value that meant off, the
+# commit that last had them, the page that measured them). Their curves stay reproducible from that commit.
+RETIRED = {"bc_mean_kept": (False, "44cd22b", "results/stack_search/README.md"),
+           "bc_half_life": (0, "44cd22b", "results/stack2_confirm/README.md"),
+           "self_imitation": (0, "44cd22b", "results/stack3/README.md")}
+
+
+def retired_flag_error(name: str) -> UsageError:
+    off, commit, page = RETIRED[name]
+    return UsageError(f"--{name.replace('_', '-')} was retired after commit {commit} (measured in {page}, where it was not "
+                      f"a lead); run it from a checkout of that commit")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
 AT_LEAST_1 = ("n_bits", "epochs", "cycles", "num_envs", "optim_steps", "test_episodes", "hidden", "layers",
               "batch_size", "buffer_size", "her_k", "n_demos", "demo_rows", "torch_threads")
 AT_LEAST_0 = ("seed", "action_l2", "noise_eps", "lambda1", "lambda2", "qfilter_margin", "actor_weight_decay",
-              "bc_half_life", "target_noise", "self_imitation")
+              "target_noise")
 ABOVE_0 = ("lr_actor", "lr_critic", "clip_obs", "norm_clip", "norm_eps")
 IN_0_1 = ("polyak", "random_eps", "reset_prob")          # probabilities and the averaging weight: [0, 1]
 IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are clipped to r_min / (1 - gamma)
@@ -66,8 +77,7 @@ IN_0_1_OPEN = ("gamma",)                                  # [0, 1): returns are 
 # fit in memory; seeds fit the generators), far above any run's: beyond it a setting is refused, not tried.
 AT_MOST = {"n_bits": 1_000, "epochs": 1_000_000, "cycles": 1_000_000, "num_envs": 256, "optim_steps": 100_000,
            "test_episodes": 1_000_000, "hidden": 4_096, "layers": 32, "batch_size": 65_536, "buffer_size": 10_000_000,
-           "her_k": 1_000, "n_demos": 100_000, "demo_rows": 65_535, "torch_threads": 256, "self_imitation": 100_000,
-           "bc_half_life": 10**12, "seed": 2**32 - 1}
+           "her_k": 1_000, "n_demos": 100_000, "demo_rows": 65_535, "torch_threads": 256, "seed": 2**32 - 1}
 MAX_VIDEO_EPISODES = 100    # each episode's frames are held in memory (~17 MB) until the video is written
 
 
@@ -94,7 +104,7 @@ def method_name(cfg: Config) -> str:
     get different directories)."""
     tweaks = (f"-lra{cfg.lr_actor:g}" if cfg.lr_actor != Config.lr_actor else "") + \
         (f"-wd{cfg.actor_weight_decay:g}" if cfg.actor_weight_decay else "") + \
-        ("-goalrel" if cfg.goal_relative else "") + (f"-si{cfg.self_imitation}" if cfg.self_imitation else "") + \
+        ("-goalrel" if cfg.goal_relative else "") + \
         ("-demohindsight" if cfg.demo_hindsight else "")
     if cfg.bc_only:
         return "bc" + tweaks
@@ -104,18 +114,16 @@ def method_name(cfg: Config) -> str:
             return ("her-dqn" if dqn else "her") + tweaks
         return ("dqn" if dqn else "ddpg") + tweaks
     off = [n for n, on in (("bc", cfg.bc), ("qfilter", cfg.qfilter), ("resets", cfg.resets)) if not on]
-    return "oe" + "".join(f"-no{n}" for n in off) + ("-bcmeankept" if cfg.bc_mean_kept else "") + \
+    return "oe" + "".join(f"-no{n}" for n in off) + \
         (f"-qmargin{cfg.qfilter_margin:g}" if cfg.qfilter_margin else "") + \
-        (f"-bchalf{cfg.bc_half_life}" if cfg.bc_half_life else "") + \
         (f"-tnoise{cfg.target_noise:g}" if cfg.target_noise else "") + ("-normdemos" if cfg.norm_demos_only else "") + \
         tweaks
 
 
 # Config fields that method_name already names, and those left out of a run dir's name: the seed has its own
 # part, and a run trained to more epochs, on another device or with other threads is the same run continued
-NAMED_BY_METHOD = {"env", "n_bits", "discrete_bitflip", "her", "bc", "qfilter", "resets", "bc_only", "bc_mean_kept",
-                   "qfilter_margin", "bc_half_life", "target_noise", "norm_demos_only", "lr_actor", "actor_weight_decay",
-                   "goal_relative", "self_imitation", "demo_hindsight"}
+NAMED_BY_METHOD = {"env", "n_bits", "discrete_bitflip", "her", "bc", "qfilter", "resets", "bc_only", "qfilter_margin",
+                   "target_noise", "norm_demos_only", "lr_actor", "actor_weight_decay", "goal_relative", "demo_hindsight"}
 NOT_IN_RUN_NAME = {"seed", "epochs", "run_dir", "progress", "torch_threads", "device"}
 
 
@@ -162,8 +170,8 @@ def config_from_args(given: dict) -> Config:
     if cfg.her_strategy not in ("final", "future"):
         raise UsageError(f"--her-strategy must be final or future, got {cfg.her_strategy!r}")
     if not cfg.uses_demos:
-        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "bc_mean_kept",
-                                        "qfilter_margin", "bc_half_life", "self_imitation", "norm_demos_only",
+        demo_flags = [n for n in ("bc", "qfilter", "resets", "reset_prob", "n_demos", "demo_rows", "qfilter_margin",
+                                        "norm_demos_only",
                                         "demo_hindsight")
                       if n in given]
         if demo_flags:
@@ -173,15 +181,9 @@ def config_from_args(given: dict) -> Config:
                          f"({cfg.resolved().batch_size})")
     if "reset_prob" in given and not cfg.resets:
         raise UsageError("--reset-prob sets how often --resets happen, which --no-resets turns off")
-    if cfg.bc_mean_kept and not (cfg.bc and cfg.qfilter) or cfg.bc_mean_kept and cfg.bc_only:
-        raise UsageError("--bc-mean-kept averages the BC loss over the rows the Q-filter keeps; it needs --bc and "
-                         "--qfilter (and a critic: not --bc-only)")
     if cfg.qfilter_margin and not (cfg.bc and cfg.qfilter) or cfg.qfilter_margin and cfg.bc_only:
         raise UsageError("--qfilter-margin widens the Q-filter: it needs --bc and --qfilter (and a critic: "
                          "not --bc-only)")
-    if cfg.bc_half_life and (not cfg.bc or cfg.bc_only):
-        raise UsageError("--bc-half-life decays the BC loss's weight against the RL term: it needs --bc and a "
-                         "critic (not --bc-only)")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
     if cfg.bc_only:
@@ -220,6 +222,11 @@ def checkpoint_for(path: str, given: dict) -> dict:
     """The checkpoint at path (a file or a run dir), refused if --env names another env or if its
     config is not one this oe.py can run."""
     ckpt = load_checkpoint(path)
+    for name, (off, _, _) in RETIRED.items():      # a retired setting at its off value is the paper's: drop it
+        if name in ckpt["config"]:
+            if ckpt["config"][name] != off:
+                raise UsageError(f"checkpoint {path} was trained with a retired setting: {retired_flag_error(name)}")
+            del ckpt["config"][name]
     unknown = sorted(set(ckpt["config"]) - {f.name for f in dataclasses.fields(Config)})
     if unknown:
         raise UsageError(f"checkpoint {path} has config keys this oe.py does not know: {', '.join(map(repr, unknown))}")
@@ -366,6 +373,10 @@ def main(argv=None) -> int:
         recipe, argv = recipes.expand(joined_negative_values(sys.argv[1:] if argv is None else list(argv)))
     except ValueError as e:
         raise UsageError(str(e)) from None
+    for arg in argv:
+        name = arg.split("=", 1)[0].removeprefix("--").removeprefix("no-").replace("-", "_")
+        if arg.startswith("--") and name in RETIRED:
+            raise retired_flag_error(name)
     args = build_parser().parse_args(argv)
     if args.recipes:
         print(recipes.listing())

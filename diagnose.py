@@ -189,8 +189,7 @@ def outcome_table(groups: dict, run: oe.Run, sigma_demo: float) -> str:
 
 def actor_gradients(run: oe.Run, n_batches: int, rng: np.random.Generator) -> dict:
     """Per minibatch: ||lambda1 grad(-J + L2)||, ||lambda2 grad L_BC|| over the actor's parameters, and
-    their cosine; the Q-filter (and --qfilter-margin) as Agent.update applies it, on the pre-step critic,
-    and lambda2 as decayed at the checkpoint's env steps (--bc-half-life)."""
+    their cosine; the Q-filter (and --qfilter-margin) as Agent.update applies it, on the pre-step critic."""
     agent, cfg = run.agent, run.cfg
     rl_only = dataclasses.replace(cfg, bc=False)
     params = list(agent.actor.parameters())
@@ -206,7 +205,7 @@ def actor_gradients(run: oe.Run, n_batches: int, rng: np.random.Generator) -> di
                 q_demo = agent.critic(x[d], a[d])       # no step here: the pre-step critic's Q(s, a_D) too
         keep = agent.q_filter(q_demo, q_pi[d].detach(), q_demo, agent.bellman_target(x2[d], r[d]))
         l_rl = oe.actor_loss(q_pi, pi, 0.0, rl_only)            # the update's actor loss, its BC term off
-        l_bc = oe.bc_decay(cfg, run.env_steps) * cfg.lambda2 * oe.bc_loss(pi[d], a[d], keep)
+        l_bc = cfg.lambda2 * oe.bc_loss(pi[d], a[d], keep)
         g_rl = torch.cat([g.flatten() for g in torch.autograd.grad(l_rl, params, retain_graph=True)])
         g_bc = torch.cat([g.flatten() for g in torch.autograd.grad(l_bc, params)])
         out["rl"].append(g_rl.norm().item())

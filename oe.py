@@ -114,14 +114,10 @@ class Config:
     lambda2: float | None = F(None, "lambda2, weight of grad L_BC (None: 1/N_D, as in baselines)")
     bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
     qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
-    bc_mean_kept: bool = F(False, "beyond the paper: L_BC averaged over the rows the Q-filter keeps, not summed")
-    bc_half_life: int = F(0, "beyond the paper: lambda2 halves every this many env steps (0: constant, the paper's)")
     qfilter_margin: float = F(0.0, "beyond the paper: drop BC only where Q(s,pi) wins by > this many RMS critic errors")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
     bc_only: bool = F(False, "behaviour cloning alone (the paper's BC baseline): no critic, reward, filter or resets")
     reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice)")
-    self_imitation: int = F(0, "beyond the paper: R_D also keeps up to this many of the agent's own successful "
-                            "episodes from fresh starts (FIFO; 0: the demos alone, the paper's)")
     demo_hindsight: bool = F(False, "beyond the paper: every R_D row's goal relabelled by HER's strategy (not k/(k+1) "
                              "of them): goals the demos reached, a failed demo's too")
     # run
@@ -267,15 +263,14 @@ class Normalizer:
 
 class EpisodeBuffer:
     """Whole episodes in arrays: o, ag of shape (E, T+1, .) and g, u of shape (E, T, .), kept whole because
-    HER needs each transition's later achieved goals; when full, the oldest are overwritten (FIFO), all
-    but the first `pinned` episodes stored (R_D's demonstrations under --self-imitation)."""
+    HER needs each transition's later achieved goals; when full, the oldest are overwritten (FIFO)."""
 
     KEYS_T1 = ("o", "ag")   # one more entry than actions: the state after the last action
     KEYS_T = ("g", "u")
 
     def __init__(self, max_episodes: int, dims: dict):
         T = dims["T"]
-        self.max_episodes, self.T, self.pinned = max_episodes, T, 0
+        self.max_episodes, self.T = max_episodes, T
         self.data = {"o": np.zeros((max_episodes, T + 1, dims["o"]), np.float32),
                      "ag": np.zeros((max_episodes, T + 1, dims["g"]), np.float32),
                      "g": np.zeros((max_episodes, T, dims["g"]), np.float32),
@@ -283,11 +278,11 @@ class EpisodeBuffer:
         self.next, self.size = 0, 0
 
     def store(self, episodes: dict):
-        n, ring = episodes["o"].shape[0], self.max_episodes - self.pinned
-        idx = self.pinned + (self.next - self.pinned + np.arange(n)) % ring
+        n = episodes["o"].shape[0]
+        idx = (self.next + np.arange(n)) % self.max_episodes
         for k, arr in self.data.items():
             arr[idx] = episodes[k]
-        self.next = int(self.pinned + (self.next - self.pinned + n) % ring)
+        self.next = int((self.next + n) % self.max_episodes)
         self.size = min(self.size + n, self.max_episodes)
 
     def sample(self, n: int, strategy: str, k: int, reward_fn, rng: np.random.Generator) -> dict:
@@ -353,24 +348,11 @@ def demos_for_run(cfg: Config, dims: dict, rank: int = 0, world: int = 1, state_
         raise UsageError(str(e)) from None
 
 
-def demo_buffer(demos, dims: dict, own_episodes: int = 0) -> EpisodeBuffer:
-    """R_D: the demonstrations, in the same format as the agent's buffer R and never overwritten; with
-    room for `own_episodes` of the agent's successful episodes after them (--self-imitation)."""
-    buf = EpisodeBuffer(len(demos.u) + own_episodes, dims)
+def demo_buffer(demos, dims: dict) -> EpisodeBuffer:
+    """R_D: the demonstrations, in the same format as the agent's buffer R, stored once."""
+    buf = EpisodeBuffer(len(demos.u), dims)
     buf.store({"o": demos.o, "ag": demos.ag, "g": demos.g, "u": demos.u})
-    buf.pinned = len(demos.u)
     return buf
-
-
-def imitate_own_successes(demo_buf: EpisodeBuffer, ep: dict, ep_stats: dict) -> int:
-    """Beyond the paper (--self-imitation, after Oh et al. 2018's self-imitation learning): the training
-    episodes that end in success join R_D, so BC clones them as it clones the demos. Only fresh starts: an
-    episode from a demo state (IV-D) replays a layout the demos already hold, and the 100 demos' limit on
-    FetchStack3 is how few layouts they cover (results/stack3). Returns how many joined."""
-    joins = (ep_stats["success"] > 0) & ~ep_stats["from_demo"]
-    if joins.any():
-        demo_buf.store({k: v[joins] for k, v in ep.items()})
-    return int(joins.sum())
 
 
 def sample_minibatch(cfg: Config, buffer: EpisodeBuffer, demo_buf: EpisodeBuffer | None, reward_fn,
@@ -417,26 +399,28 @@ def bc_loss(pi: torch.Tensor, a: torch.Tensor, keep: torch.Tensor) -> torch.Tens
     return torch.sum(torch.square(pi - a).sum(-1) * keep)
 
 
-def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Config,
-               bc_scale: float = 1.0) -> torch.Tensor:
+def actor_loss(q_pi: torch.Tensor, pi: torch.Tensor, l_bc: torch.Tensor, cfg: Config) -> torch.Tensor:
     """The actor follows lambda1 * grad J - lambda2 * grad L_BC (Section IV-B), i.e. it minimises
 
-        lambda1 * (-mean Q(s, pi(s)) + action_l2 * mean pi^2)  +  bc_scale * lambda2 * L_BC.
+        lambda1 * (-mean Q(s, pi(s)) + action_l2 * mean pi^2)  +  lambda2 * L_BC.
 
-    One expression for every variant: without demos l_bc is 0, and --no-bc drops only its term;
-    bc_scale is 1 in the paper (bc_decay: --bc-half-life, beyond it).
+    One expression for every variant: without demos l_bc is 0, and --no-bc drops only its term.
     """
     l_rl = -q_pi.mean() + cfg.action_l2 * torch.square(pi).mean()
-    return cfg.lambda1 * l_rl + (bc_scale * cfg.lambda2 * l_bc if cfg.bc else 0.0)
-
-
-def bc_decay(cfg: Config, env_steps: int) -> float:
-    """Beyond the paper (--bc-half-life H): lambda2's factor 2^(-t/H) after t env steps, so that the actor
-    leans on the critic more as training goes (1 throughout with H = 0, the paper's constant lambda2)."""
-    return 0.5 ** (env_steps / cfg.bc_half_life) if cfg.bc_half_life else 1.0
+    return cfg.lambda1 * l_rl + (cfg.lambda2 * l_bc if cfg.bc else 0.0)
 
 
 # == 8. The agent: acting, the update step, the target networks ====================================
+
+def update_stats(l_q, l_pi, q_pi, q_demo, l_bc, keep, d: slice) -> dict:
+    """What an update logs: the losses and Q, and on the demo rows the mean BC loss, the fraction the
+    Q-filter keeps, and Q of the demonstrator's and of the actor's actions."""
+    stats = {"critic_loss": l_q.item(), "actor_loss": l_pi.item(), "q_pi": q_pi.mean().item()}
+    if len(keep):
+        stats.update(bc_loss=l_bc.item() / len(keep), qfilter_accept=keep.float().mean().item(),
+                     q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
+    return stats
+
 
 TARGET_NOISE_CLIP = 2.5          # --target-noise's eps is clipped to +-2.5 sigma: TD3's 0.5 for its sigma 0.2
 
@@ -539,16 +523,12 @@ class Agent:
             u[random] = rng.uniform(-1.0, 1.0, (int(random.sum()), u.shape[1]))
         return u.astype(np.float32)
 
-    def update(self, batch: dict, bc_scale: float = 1.0) -> dict:
-        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC
-        with the Q-filter (lambda2 times bc_scale, see bc_decay). Under --precision bf16 the hidden
-        layers' matmuls run in bfloat16."""
-        cfg = self.cfg
+    def update(self, batch: dict) -> dict:
+        """One DDPG step on a minibatch: the critic on L_Q, then the actor on lambda1 J - lambda2 L_BC over
+        the demo rows the Q-filter keeps (Section IV-B, IV-C). The demo rows are the batch's last N_D."""
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"]), self.tensor(batch["r"])
-        n = len(a)
-        d = slice(n - int(batch["is_demo"].sum()), None)     # the demo rows: the batch's last N_D (sample_minibatch)
-
+        d = slice(len(a) - int(batch["is_demo"].sum()), None)
         y = self.bellman_target(x2, r)
         with self.autocast():
             q_sa = self.critic(x, a)
@@ -558,23 +538,19 @@ class Agent:
         self.critic.requires_grad_(False)       # the actor's loss moves the actor only
         with self.autocast():
             pi = self.actor(x)
-            # Q(s, pi(s)) on every row and Q(s_i, a_i) on the demo rows, in one pass of the critic
-            q_both = self.critic(torch.cat([x, x[d]]), torch.cat([pi, a[d]]))
-        q_pi, q_demo = q_both[:n], q_both[n:].detach()
+            q_pi, q_demo = self.q_pi_and_q_demo(x, pi, a, d)
         keep = self.q_filter(q_demo, q_pi[d].detach(), q_sa[d].detach(), y[d])
         l_bc = bc_loss(pi[d], a[d], keep)
-        n_demo = len(keep)
-        # --bc-mean-kept: lambda2 * N_D / kept = 1 / kept, the mean over the kept rows
-        l_pi = actor_loss(q_pi, pi, l_bc * n_demo / keep.sum().clamp(min=1) if cfg.bc_mean_kept else l_bc, cfg,
-                          bc_scale)
+        l_pi = actor_loss(q_pi, pi, l_bc, self.cfg)
         self.step(self.actor, self.actor_opt, l_pi)
         self.critic.requires_grad_(True)
+        return update_stats(l_q, l_pi, q_pi, q_demo, l_bc, keep, d)
 
-        stats = {"critic_loss": l_q.item(), "actor_loss": l_pi.item(), "q_pi": q_pi.mean().item()}
-        if n_demo:
-            stats.update(bc_loss=l_bc.item() / n_demo, qfilter_accept=keep.float().mean().item(),
-                         q_demo=q_demo.mean().item(), q_pi_demo=q_pi[d].mean().item())
-        return stats
+    def q_pi_and_q_demo(self, x: torch.Tensor, pi: torch.Tensor, a: torch.Tensor, d: slice) -> tuple:
+        """Q(s, pi(s)) on every row, and Q(s_i, a_i) on the demo rows d (detached: only the filter reads
+        it), in one pass of the critic."""
+        q = self.critic(torch.cat([x, x[d]]), torch.cat([pi, a[d]]))
+        return q[:len(x)], q[len(x):].detach()
 
     def q_filter(self, q_demo: torch.Tensor, q_pi_demo: torch.Tensor, q_sa_demo: torch.Tensor,
                  y_demo: torch.Tensor) -> torch.Tensor:
@@ -672,9 +648,8 @@ class DQNAgent(Agent):
             a[random] = rng.integers(0, q.shape[1], int(random.sum()))
         return a[:, None].astype(np.float32)
 
-    def update(self, batch: dict, bc_scale: float = 1.0) -> dict:
-        """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a').
-        (bc_scale is DDPG's: DQN learns without demonstrations.)"""
+    def update(self, batch: dict) -> dict:
+        """One DQN step: L_Q = mean (Q(s, g, a) - y)^2, y = r + gamma * max_a' Q'(s', g, a')."""
         x, x2 = self.inputs(batch["o"], batch["g"]), self.inputs(batch["o2"], batch["g"])
         a, r = self.tensor(batch["u"][:, 0]).long(), self.tensor(batch["r"])
         with torch.no_grad(), self.autocast():
@@ -775,7 +750,7 @@ class Run:
         self.demos, self.demo_buf = None, None
         if cfg.uses_demos:
             self.demos = demos_for_run(cfg, self.dims, self.rank, self.world, sim_state_shapes(self.envs[0]))
-            self.demo_buf = demo_buffer(self.demos, self.dims, cfg.self_imitation)
+            self.demo_buf = demo_buffer(self.demos, self.dims)
             self.agent.update_normalizer(self.demo_buf.sample(
                 self.demo_buf.size * self.dims["T"], *cfg.demo_relabelling, self.reward_fn, self.rng))
         self.epoch, self.env_steps, self.optim_steps, self.history = 0, 0, 0, []
@@ -800,8 +775,6 @@ class Run:
         ep, ep_stats = rollout(self.envs, self.agent, dims, self.rng, explore=True, demos=self.demos,
                                reset_prob=cfg.reset_prob if cfg.resets else 0.0)
         self.env_steps += len(self.envs) * dims["T"] * self.world      # every worker's steps
-        if cfg.self_imitation:
-            imitate_own_successes(self.demo_buf, ep, ep_stats)
         if cfg.bc_only:       # BC alone learns from the demos only: its own episodes are not kept
             for _ in range(cfg.optim_steps):
                 stats.append(self.agent.update_bc(self.demo_buf.sample(cfg.demo_rows, *cfg.demo_relabelling, None,
@@ -817,10 +790,8 @@ class Run:
         if not cfg.norm_demos_only:
             self.agent.update_normalizer(sample_her_transitions(
                 ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
-        bc_scale = bc_decay(cfg, self.env_steps)
         for _ in range(cfg.optim_steps):
-            stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng),
-                                           bc_scale=bc_scale))
+            stats.append(self.agent.update(sample_minibatch(cfg, self.buffer, self.demo_buf, self.reward_fn, self.rng)))
             self.optim_steps += 1
         self.agent.update_targets()
         self.agent.refresh_acting_weights()

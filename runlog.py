@@ -19,7 +19,7 @@ from errors import TrainingFault, UsageError
 
 LOG_FIELDS = ("epoch", "env_steps", "optim_steps", "test_success", "test_success_target", "train_success",
               "critic_loss", "actor_loss", "q_pi", "bc_loss", "qfilter_accept", "q_demo", "q_pi_demo",
-              "demo_reset_frac", "own_episodes_in_demo_buffer", "wall_s", "env_steps_per_s")
+              "demo_reset_frac", "wall_s", "env_steps_per_s")
 TIMING_FIELDS = ("wall_s", "env_steps_per_s")   # the only figures that differ between identical runs
 DEMO_FIELDS = ("bc_loss", "qfilter_accept", "q_demo", "q_pi_demo")
 CHECKPOINT = "checkpoint.pt"
@@ -59,9 +59,7 @@ def epoch_row(run, stats: list, episodes: list, test_success: tuple, seconds: fl
     row = {"epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
            "test_success": test_success[0], "test_success_target": test_success[1],
            "train_success": float(np.mean(success)),
-           "demo_reset_frac": float(np.mean(np.concatenate([e["from_demo"] for e in episodes]))),
-           "own_episodes_in_demo_buffer": float(run.demo_buf.size - run.demo_buf.pinned)
-           if run.cfg.self_imitation else math.nan}
+           "demo_reset_frac": float(np.mean(np.concatenate([e["from_demo"] for e in episodes])))}
     run.logged = [key for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS if key in stats[0]]
     for key in ("critic_loss", "actor_loss", "q_pi") + DEMO_FIELDS:
         row[key] = float(np.mean([s[key] for s in stats])) if key in stats[0] else math.nan
@@ -77,8 +75,6 @@ def run_state(run, gather) -> dict:
     own = {"buffer": run.buffer.state_dict(), "rng": run.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
            "env_rngs": [e.unwrapped.np_random.bit_generator.state
                         for e in run.envs + run.eval_envs + run.target_test_envs]}
-    if run.cfg.self_imitation:      # R_D grows with the agent's own episodes: it is part of the state
-        own["demo_buffer"] = run.demo_buf.state_dict()
     return {"format": CHECKPOINT_FORMAT, "config": dataclasses.asdict(run.cfg), "env_id": run.env_id, "dims": run.dims,
             "epoch": run.epoch, "env_steps": run.env_steps, "optim_steps": run.optim_steps,
             "history": run.history, "agent": run.agent.state_dict(), "workers": gather(own)}
@@ -98,8 +94,6 @@ def load_run_state(run, d: dict):
     run.agent.load_state_dict(d["agent"])
     own = workers[run.rank]
     run.buffer.load_state_dict(own["buffer"])
-    if "demo_buffer" in own:
-        run.demo_buf.load_state_dict(own["demo_buffer"])
     run.rng.bit_generator.state = own["rng"]
     torch.set_rng_state(own["torch_rng"])
     for env, state in zip(run.envs + run.eval_envs + run.target_test_envs, own["env_rngs"]):
@@ -252,8 +246,6 @@ def epoch_summary(row: dict, epochs: int | None = None) -> str:
             parts.append(f"{label} {row[key]:{fmt}}")
     if row["demo_reset_frac"] > 0:
         parts.append(f"demo-resets {row['demo_reset_frac']:.2f}")
-    if not math.isnan(row["own_episodes_in_demo_buffer"]):
-        parts.append(f"own-in-R_D {row['own_episodes_in_demo_buffer']:.0f}")
     parts += [f"{row['env_steps_per_s']:.0f} steps/s", f"{row['wall_s']:.0f}s"]
     if epochs is not None and row["epoch"] < epochs:
         parts.append(f"~{duration_text(row['wall_s'] / row['epoch'] * (epochs - row['epoch']))} left")

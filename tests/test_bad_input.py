@@ -349,7 +349,6 @@ def test_every_integer_setting_has_an_upper_bound_a_machine_can_hold():
     (["--buffer-size", str(10**18)], "--buffer-size must be at most"),
     (["--batch-size", "1000000000"], "--batch-size must be at most"),
     (["--num-envs", str(10**18)], "--num-envs must be at most"),
-    (["--self-imitation", str(10**18)], "--self-imitation must be at most"),
     (["--torch-threads", str(10**18)], "--torch-threads must be at most"),
     (["--seed", str(2**64)], "--seed must be at most"),
     (["--play", "nowhere", "--seed", str(2**64)], "--seed must be at most"),

@@ -231,27 +231,23 @@ def test_a_corrupt_checkpoint_is_a_one_line_error(tmp_path):
     (["--bc-only", "--qfilter"], ["--bc-only", "--qfilter"]),
     (["--env", "FetchReach", "--reward", "step"], ["--reward", "FetchStack"]),
     (["--her-strategy", "past"], ["--her-strategy"]),
-    (["--no-qfilter", "--bc-mean-kept"], ["--bc-mean-kept", "--qfilter"]),
     (["--no-qfilter", "--qfilter-margin", "1"], ["--qfilter-margin", "--qfilter"]),
     (["--qfilter-margin", "-0.5"], ["--qfilter-margin", "at least 0"]),
     (["--env", "FetchReach", "--no-discrete-bitflip"], ["--discrete-bitflip", "BitFlip"]),
     (["--env", "BitFlip", "--demos", "some.npz"], ["DQN", "--no-discrete-bitflip"]),
-    (["--env", "FetchReach", "--bc-mean-kept"], ["--bc-mean-kept", "demonstrations"]),
     (["--demos", "/nonexistent.npz", "--epochs", "1"], ["no demo file"]),
     (["--target-policy", "--epochs", "1"], ["--target-policy", "--play"]),
     (["--actor-weight-decay", "-0.1"], ["--actor-weight-decay", "at least 0"]),
     (["--env", "BitFlip", "--actor-weight-decay", "0.1"], ["--actor-weight-decay", "DQN"]),
     (["--env", "BitFlip", "--lr-actor", "1e-4"], ["--lr-actor", "DQN"]),
-    (["--bc-half-life", "-1"], ["--bc-half-life", "at least 0"]),
-    (["--bc-only", "--bc-half-life", "100000"], ["--bc-half-life", "--bc-only"]),
-    (["--no-bc", "--no-qfilter", "--bc-half-life", "100000"], ["--bc-half-life", "--bc"]),
-    (["--env", "FetchReach", "--bc-half-life", "100000"], ["--bc-half-life", "demonstrations"]),
     (["--target-noise", "-0.2"], ["--target-noise", "at least 0"]),
     (["--bc-only", "--target-noise", "0.2"], ["--target-noise", "--bc-only"]),
     (["--env", "BitFlip", "--target-noise", "0.2"], ["--target-noise", "DQN"]),
-    (["--self-imitation", "-5"], ["--self-imitation", "at least 0"]),
-    (["--env", "FetchPush", "--demos", "none", "--self-imitation", "100"], ["--self-imitation", "demonstrations"]),
     (["--env", "FetchPush", "--demos", "none", "--norm-demos-only"], ["--norm-demos-only", "demonstrations"]),
+    (["--bc-half-life", "500000"], ["--bc-half-life was retired after commit 44cd22b", "stack2_confirm"]),
+    (["--bc-mean-kept"], ["--bc-mean-kept was retired", "stack_search"]),
+    (["--no-bc-mean-kept"], ["--bc-mean-kept was retired"]),
+    (["--self-imitation=1000"], ["--self-imitation was retired", "stack3"]),
     (["--env", "FetchPush", "--bc-only", "--norm-demos-only"], ["--norm-demos-only", "BC alone"]),
     (["--env", "FetchPush", "--demos", "none", "--demo-hindsight"], ["--demo-hindsight", "demonstrations"]),
     (["--env", "FetchPush", "--bc-only", "--her-strategy", "future"], ["--bc-only", "--her-strategy"]),
@@ -266,7 +262,7 @@ def test_runs_that_differ_in_one_setting_beyond_the_paper_get_different_default_
     with one of them changed does not land in the first's directory (where it would be refused)."""
     base = {"env": "FetchStack2", "demos": "x.npz", "qfilter_margin": 1.0}
     changes = [{}, {"lr_actor": 3e-4}, {"actor_weight_decay": 0.1}, {"target_noise": 0.2},
-               {"goal_relative": True}, {"self_imitation": 1000}, {"norm_demos_only": True},
+               {"goal_relative": True}, {"norm_demos_only": True},
                {"demo_hindsight": True}]
     dirs = [cli.config_from_args(dict(base, **c)).run_dir for c in changes]
     assert len(set(dirs)) == len(dirs)
@@ -401,3 +397,16 @@ def test_resuming_a_finished_run_says_so_and_how_to_extend_it(tmp_path):
     assert out.stdout.strip() == (f"{run_dir} is trained to epoch 1 of 1: nothing to do; to train it further, "
                                   f"give the epochs it should reach: --resume {run_dir} --epochs 11")
     assert rows(run_dir)[-1]["epoch"] == "1"
+
+
+def test_a_checkpoint_of_a_retired_setting_plays_at_its_off_value_and_is_refused_with_its_commit_otherwise(tmp_path):
+    run_dir = str(tmp_path / "r")
+    assert run_cli(*TINY, "--epochs", "1", "--run-dir", run_dir).returncode == 0
+    ckpt = oe.load_checkpoint(run_dir)
+    for value, ok in ((0, True), (500000, False)):
+        path = str(tmp_path / f"old{value}.pt")
+        torch.save({**ckpt, "config": {**ckpt["config"], "bc_half_life": value}}, path)
+        out = run_cli("--play", path)
+        assert (out.returncode == 0) == ok, out.stderr
+        if not ok:
+            assert "--bc-half-life was retired after commit 44cd22b" in out.stderr and out.stderr.count("\n") == 1

@@ -365,67 +365,6 @@ def test_the_q_filter_margin_keeps_a_demo_action_unless_the_policy_wins_by_more_
     assert cli.method_name(oe.Config(qfilter_margin=1.0, demos="x.npz")) == "oe-qmargin1"
 
 
-def test_bc_half_life_halves_lambda2_every_h_env_steps_and_zero_keeps_the_papers_constant():
-    """Beyond the paper (--bc-half-life H): lambda2's factor is 2^(-t/H) after t env steps."""
-    cfg = oe.Config(bc_half_life=100_000, demos="x.npz")
-    assert [oe.bc_decay(cfg, t) for t in (0, 100_000, 200_000)] == [1.0, 0.5, 0.25]
-    assert oe.bc_decay(cfg, 50_000) == pytest.approx(2 ** -0.5)
-    assert oe.bc_decay(oe.Config(demos="x.npz"), 10**7) == 1.0
-    assert cli.method_name(cfg) == "oe-bchalf100000"
-
-
-def test_the_decayed_bc_weight_scales_exactly_the_bc_part_of_the_actors_gradient():
-    """update(batch, bc_scale): the actor's gradient is that of --no-bc plus bc_scale times the BC part;
-    the critic's step does not depend on it."""
-    batch = mixed_batch()
-    cfg, with_bc = agent_pair(bc=True, qfilter=False)
-    no_bc, scaled = copy.deepcopy(with_bc), copy.deepcopy(with_bc)
-    no_bc.cfg = dataclasses_replace(cfg, bc=False)
-    with_bc.update(batch)
-    no_bc.update(batch)
-    scaled.update(batch, bc_scale=0.25)
-    bc_part = actor_grads(with_bc) - actor_grads(no_bc)
-    torch.testing.assert_close(actor_grads(scaled) - actor_grads(no_bc), 0.25 * bc_part, atol=1e-7, rtol=1e-4)
-    for a, b in zip(scaled.critic.parameters(), with_bc.critic.parameters()):
-        torch.testing.assert_close(a, b)
-
-
-def test_each_cycle_trains_with_the_bc_weight_of_the_env_steps_so_far(pick_file, monkeypatch):
-    """The trainer passes bc_decay(cfg, env steps after the cycle's episodes) to every update of the cycle."""
-    run = oe.Run(oe.Config(env="FetchPickAndPlace", demos=pick_file, n_demos=4, cycles=2, optim_steps=3, num_envs=1,
-                           test_episodes=1, batch_size=32, demo_rows=8, hidden=16, layers=1, bc_half_life=50,
-                           progress=False, run_dir="unused"))
-    seen = []
-    monkeypatch.setattr(run.agent, "update", lambda batch, bc_scale=1.0: seen.append(bc_scale) or {})
-    run.train_cycle([])
-    run.train_cycle([])
-    assert seen == [0.5 ** (50 / 50)] * 3 + [0.5 ** (100 / 50)] * 3
-
-
-def test_bc_mean_kept_makes_the_bc_term_the_mean_over_the_rows_the_q_filter_keeps(monkeypatch):
-    """Beyond the paper (--bc-mean-kept): the actor's BC gradient is grad mean_{kept} ||pi - a||^2,
-    whatever fraction the filter keeps; the paper's form is lambda2 * grad sum_{kept}."""
-    batch = mixed_batch()
-    n_demo = int(batch["is_demo"].sum())
-    fixed = torch.zeros(n_demo, dtype=torch.bool)
-    fixed[:5] = True                                   # the filter keeps 5 of the 16 demo rows
-    monkeypatch.setattr(oe, "q_filter_mask", lambda q_demo, q_pi, margin=0.0: fixed)
-    cfg, mean_kept = agent_pair(bc=True, qfilter=True, bc_mean_kept=True)
-    no_bc = copy.deepcopy(mean_kept)
-    no_bc.cfg = dataclasses_replace(cfg, bc=False, bc_mean_kept=False)
-    probe = copy.deepcopy(mean_kept)
-    mean_kept.update(batch)
-    no_bc.update(batch)
-    x = probe.inputs(batch["o"], batch["g"])
-    keep = torch.from_numpy(batch["is_demo"]).clone()
-    keep[keep.clone()] = fixed
-    l_mean = oe.bc_loss(probe.actor(x), torch.from_numpy(batch["u"]), keep) / 5
-    grad = torch.autograd.grad(l_mean, list(probe.actor.parameters()))
-    torch.testing.assert_close(actor_grads(mean_kept) - actor_grads(no_bc), torch.cat([g.flatten() for g in grad]),
-                               atol=1e-6, rtol=1e-4)
-    assert cli.method_name(oe.Config(bc_mean_kept=True, demos="x.npz")) == "oe-bcmeankept"
-
-
 # -- beyond the paper: --norm-demos-only ---------------------------------------------------------
 
 @pytest.mark.parametrize("demos_only", [False, True])
@@ -460,7 +399,7 @@ def test_demo_hindsight_trains_on_every_demo_row_with_the_goal_its_demo_reached(
                                demo_hindsight=hindsight, progress=False, run_dir="unused"))
         seen = []
         name = "update_bc" if bc_only else "update"
-        monkeypatch.setattr(run.agent, name, lambda batch, bc_scale=1.0: seen.append(batch) or {})
+        monkeypatch.setattr(run.agent, name, lambda batch: seen.append(batch) or {})
         run.train_cycle([])
         return run, seen
 
@@ -483,55 +422,3 @@ def test_demo_hindsight_trains_on_every_demo_row_with_the_goal_its_demo_reached(
             assert 0.6 < share_at(agent_g, run.buffer.data["ag"][:run.buffer.size, -1]) < 1.0
 
 
-# -- beyond the paper: --self-imitation --------------------------------------------------------
-
-def episodes_marked(dims, marks):
-    """One episode per mark, every entry of its o equal to the mark (to tell episodes apart in a buffer)."""
-    K, T = len(marks), dims["T"]
-    m = np.asarray(marks, np.float32)[:, None, None]
-    return {"o": np.ones((K, T + 1, dims["o"]), np.float32) * m, "ag": np.zeros((K, T + 1, dims["g"]), np.float32),
-            "g": np.zeros((K, T, dims["g"]), np.float32), "u": np.zeros((K, T, dims["u"]), np.float32)}
-
-
-def test_self_imitation_adds_the_successful_fresh_episodes_to_r_d_fifo_and_never_overwrites_a_demo(
-        pick_file, pick_env):
-    dims = dims_of(pick_env)
-    d = demos.load(pick_file, PICK, dims)
-    demo_buf = oe.demo_buffer(d, dims, own_episodes=2)
-    assert demo_buf.size == len(d.u) == 4
-    stats = {"success": np.array([1.0, 1.0, 0.0]), "from_demo": np.array([False, True, False])}
-    assert oe.imitate_own_successes(demo_buf, episodes_marked(dims, [-1, -2, -3]), stats) == 1  # a success from a
-    assert demo_buf.size == 5 and (demo_buf.data["o"][4] == -1).all()       # demo state, and a failure, stay out
-    for mark in (-4, -5):
-        oe.imitate_own_successes(demo_buf, episodes_marked(dims, [mark]),
-                                 {"success": np.ones(1), "from_demo": np.zeros(1, bool)})
-    assert demo_buf.size == 6
-    assert sorted(demo_buf.data["o"][4:, 0, 0]) == [-5, -4]                 # the oldest own episode went first
-    np.testing.assert_array_equal(demo_buf.data["o"][:4], d.o)              # the demos, untouched
-    assert oe.demo_buffer(d, dims).max_episodes == 4                        # off: R_D is the demos alone
-
-
-def test_a_run_with_self_imitation_logs_its_own_episodes_in_r_d_and_resumes_exactly(pick_file, tmp_path, monkeypatch):
-    import test_cli
-    rollout = oe.rollout
-
-    def first_env_succeeds(envs, agent, dims, rng, explore, demos=None, reset_prob=0.0):
-        """Training episodes of the first env count as successes (a random policy hardly ever succeeds)."""
-        ep, stats = rollout(envs, agent, dims, rng, explore, demos, reset_prob)
-        if explore:
-            stats["success"][0] = 1.0
-        return ep, stats
-    monkeypatch.setattr(oe, "rollout", first_env_succeeds)
-    args = ["--env", "FetchPickAndPlace", "--demos", pick_file, "--n-demos", "4", "--cycles", "2", "--optim-steps",
-            "1", "--batch-size", "32", "--demo-rows", "8", "--hidden", "16", "--layers", "1", "--test-episodes", "1",
-            "--self-imitation", "3", "--reset-prob", "0.3", "--no-progress"]
-    cli.main(args + ["--epochs", "3", "--run-dir", str(tmp_path / "whole")])
-    cli.main(args + ["--epochs", "1", "--run-dir", str(tmp_path / "split")])
-    cli.main(["--resume", str(tmp_path / "split"), "--epochs", "3"])
-    whole = test_cli.rows(tmp_path / "whole")
-    assert whole == test_cli.rows(tmp_path / "split")
-    test_cli.assert_same_networks(tmp_path / "whole", tmp_path / "split")
-    own = [float(r["own_episodes_in_demo_buffer"]) for r in whole]
-    assert own[0] > 0 and own == sorted(own) and own[-1] == 3, own        # grown past the split, then full
-    saved = oe.load_checkpoint(str(tmp_path / "whole"))["workers"][0]["demo_buffer"]
-    assert int(saved["size"]) == 4 + 3

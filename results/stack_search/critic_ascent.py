@@ -38,9 +38,8 @@ def ascend(path: str, rl_scale: float, steps: int, seed: int) -> oe.Agent:
         group["lr"] = 0.0
     critic_before = [p.detach().clone() for p in agent.critic.parameters()]
     rng = np.random.default_rng(seed)
-    bc_scale = oe.bc_decay(run.cfg, run.env_steps)
     for _ in range(steps):
-        agent.update(oe.sample_minibatch(run.cfg, run.buffer, run.demo_buf, run.reward_fn, rng), bc_scale)
+        agent.update(oe.sample_minibatch(run.cfg, run.buffer, run.demo_buf, run.reward_fn, rng))
     assert all(torch.equal(a, b) for a, b in zip(critic_before, agent.critic.parameters())), "critic moved"
     agent.refresh_acting_weights()
     return agent
