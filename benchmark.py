@@ -36,6 +36,9 @@ import torch
 
 import cli
 import demos as demos_module
+import envs
+import errors
+import hardware
 import oe
 import plot_results
 
@@ -124,7 +127,7 @@ def measure(cfg: oe.Config, seconds: float) -> list[tuple[str, float | None]]:
     demos_module.ensure_cached(cfg)
     run = oe.Run(cfg)
     cfg, dims = run.cfg, run.dims
-    env = oe.make_env(cfg)
+    env = envs.make_env(cfg)
     steps_per_rollout = len(run.envs) * dims["T"]
     physics, env_rate = physics_and_env_rates(env, seconds)
     rows = Rows([("(a) physics floor (mj_step x substeps)", physics), ("(b) env step through Gymnasium", env_rate)])
@@ -176,7 +179,7 @@ def demo_mechanism_cost(run: oe.Run, seconds: float) -> list[tuple[str, float]]:
     Q-filter, BC loss) and without them (all rows from R, no BC), on equal networks."""
     cfg = run.cfg
     plain_cfg = dataclasses.replace(cfg, bc=False, qfilter=False)
-    plain = oe.Agent(plain_cfg, run.dims, oe.min_reward(run.envs[0]), run.agent.ag_in_o)
+    plain = oe.Agent(plain_cfg, run.dims, envs.min_reward(run.envs[0]), run.agent.ag_in_o)
     plain.load_state_dict(run.agent.state_dict())
 
     def with_demos():
@@ -203,7 +206,7 @@ def training_rate(argv: list[str], processes: int, epochs: int) -> float:
         r = subprocess.run(launcher + [os.path.join(here, "oe.py"), *flags, "--run-dir", tmp],
                            capture_output=True, text=True)
         if r.returncode:
-            raise oe.UsageError(f"the {processes}-process run failed: {r.stderr.strip().splitlines()[-1]}")
+            raise errors.UsageError(f"the {processes}-process run failed: {r.stderr.strip().splitlines()[-1]}")
         log = plot_results.read(os.path.join(tmp, "progress.csv"))
     return (log["env_steps"][-1] - log["env_steps"][0]) / (log["wall_s"][-1] - log["wall_s"][0])
 
@@ -224,7 +227,7 @@ PRECISIONS = ("fp32", "bf16")
 SPEED_ENVS = ("FetchPickAndPlace", "FetchStack2")
 
 
-def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads: int, envs=SPEED_ENVS,
+def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads: int, env_names=SPEED_ENVS,
                 demos: str = "auto") -> str:
     """The speed issue's figures side by side, one machine, one run of this script:
     (e) the paper's optimisation step (demo rows, Q-filter, BC) in each precision at batch 256 and
@@ -248,7 +251,7 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
         ms = {}
         for precision in PRECISIONS:
             cfg = dataclasses.replace(run.cfg, batch_size=batch_size, precision=precision)
-            agent = oe.Agent(cfg, run.dims, oe.min_reward(run.envs[0]), run.agent.ag_in_o)
+            agent = oe.Agent(cfg, run.dims, envs.min_reward(run.envs[0]), run.agent.ag_in_o)
             agent.load_state_dict(run.agent.state_dict())
             batch = oe.sample_minibatch(cfg, run.buffer, run.demo_buf, run.reward_fn, run.rng)
             ms[f"oe {precision}"] = 1000 / rate(lambda a=agent, b=batch: a.update(b), 5, seconds)
@@ -264,7 +267,7 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
     lines += ["", f"(d) training env steps/s, the paper's method, {cycles} cycles per epoch, {epochs} epochs (the "
               f"first left out), 1 torch thread per process", "",
               f"| env | precision | 1 process | {workers} workers | {workers} workers / 1 |", "|---|---|---:|---:|---:|"]
-    for env in envs:
+    for env in env_names:
         for precision in PRECISIONS:
             flags = ["--env", env, "--precision", precision, "--cycles", str(cycles), "--torch-threads", str(threads)]
             one = training_rate(flags, 1, epochs)
@@ -273,7 +276,7 @@ def speed_table(seconds: float, workers: int, epochs: int, cycles: int, threads:
             announce(t0, f"(d) {env} {precision}, {workers} workers: {many:,.0f} env steps/s")
             lines.append(f"| {env} | {precision} | {one:,.0f} | {many:,.0f} | {many / one:.2f}x |")
     machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, native bf16 matmuls: "
-               f"{oe.native_bf16_matmuls()}, python {platform.python_version()}, torch {torch.__version__}, "
+               f"{hardware.native_bf16_matmuls()}, python {platform.python_version()}, torch {torch.__version__}, "
                f"mujoco {mujoco.__version__}")
     return "\n".join([machine, ""] + lines)
 
@@ -320,15 +323,15 @@ def env_rates(names, seconds: float) -> str:
     lines = ["| env | physics (mj_step x substeps) /s | env step /s | env / physics |", "|---|---:|---:|---:|"]
     t0 = time.time()
     for name in names:
-        env = oe.make_env(oe.Config(env=name, demos="none"))
+        env = envs.make_env(oe.Config(env=name, demos="none"))
         phys, step = max((physics_and_env_rates(env, seconds) for _ in range(3)), key=lambda r: r[1] / r[0])
-        announce(t0, f"{oe.env_id(name)}: physics {phys:,.0f}/s, env {step:,.0f}/s")
-        lines.append(f"| {oe.env_id(name)} | {phys:,.0f} | {step:,.0f} | {step / phys:.2f} |")
+        announce(t0, f"{envs.env_id(name)}: physics {phys:,.0f}/s, env {step:,.0f}/s")
+        lines.append(f"| {envs.env_id(name)} | {phys:,.0f} | {step:,.0f} | {step / phys:.2f} |")
     return "\n".join(lines)
 
 
 def table(cfg: oe.Config, rows, floor) -> str:
-    lines = [f"{oe.env_id(cfg.env)}, method {cli.method_name(cfg)}, {cfg.num_envs} envs, torch threads "
+    lines = [f"{envs.env_id(cfg.env)}, method {cli.method_name(cfg)}, {cfg.num_envs} envs, torch threads "
              f"{cfg.torch_threads}; {platform.processor() or platform.machine()}, {platform.node()}, "
              f"python {platform.python_version()}, torch {torch.__version__}, mujoco {mujoco.__version__}",
              "", "| measure | per second | ratio to (a) |", "|---|---:|---:|"]
@@ -360,7 +363,7 @@ def main(argv=None) -> int:
                            getattr(args, "torch_threads", 1))
     elif args.workers:
         if args.workers < 2 or args.scaling_epochs < 3:
-            raise oe.UsageError("--workers must be at least 2 and --scaling-epochs at least 3")
+            raise errors.UsageError("--workers must be at least 2 and --scaling-epochs at least 3")
         passed = list(argv if argv is not None else sys.argv[1:])
         text = worker_scaling(strip_benchmark_flags(passed), args.workers, args.scaling_epochs)
     elif args.env_rates:

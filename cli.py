@@ -19,11 +19,12 @@ import demos
 import recipes
 from demo_file import DemoFileError
 from distributed import barrier, init_from_environment, world
-from errors import OneLineParser, one_line
+from errors import OneLineParser, TrainingFault, UsageError, one_line
 from hardware import native_bf16_matmuls
-from runlog import NORMALISERS, check_writable, is_policy, policy_state, write_atomically
-from oe import (CHECKPOINT, Agent, Config, DQNAgent, Run, TrainingFault, UsageError, env_id, load_checkpoint, make_env,
-                rollout, success_text, summarise_episodes, train)
+from runlog import (CHECKPOINT, NORMALISERS, check_writable, is_policy, load_checkpoint, policy_state, success_text,
+                    summarise_episodes, write_atomically)
+from envs import env_id, make_env
+from oe import Agent, Config, DQNAgent, Run, rollout, train
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device

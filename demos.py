@@ -10,7 +10,6 @@ The file format, its checks and the safe import of OpenAI baselines' files are i
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import os
@@ -22,6 +21,9 @@ import numpy as np
 
 import demo_file
 from errors import OneLineParser
+import envs
+import errors
+import runlog
 import oe
 from demo_file import ARRAY_KEYS, DEMO_SEED, STATE_KEYS, Demos, cache_path, load, save  # noqa: F401 (used by callers)
 
@@ -213,8 +215,8 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
     transitions whose recorded action is off the executed one by that noise."""
     imperfect = imperfect or Imperfections()
     if gid not in DEMONSTRATORS:
-        raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
-    env = oe.make_env(oe.Config(env=gid, demos="none"))
+        raise errors.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
+    env = envs.make_env(oe.Config(env=gid, demos="none"))
     T = env.spec.max_episode_steps
     rng = np.random.default_rng(seed)                # the imperfections' own randomness
     rows = {k: [] for k in ARRAY_KEYS + STATE_KEYS}
@@ -223,7 +225,7 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
     bar = tqdm(total=episodes, desc=f"recording {gid} demonstrations", leave=False, disable=not sys.stderr.isatty())
     while len(rows["success"]) < episodes:
         if attempts >= MAX_ATTEMPTS_PER_EPISODE * episodes:
-            raise oe.UsageError(f"the demonstrator succeeded in {successes} of {attempts} attempts, short of the "
+            raise errors.UsageError(f"the demonstrator succeeded in {successes} of {attempts} attempts, short of the "
                                 f"{episodes} successful episodes asked for; make it less imperfect or --keep-failures")
         obs, _ = env.reset(seed=seed + attempts)
         policy = ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, T) if imperfect.any() else DEMONSTRATORS[gid]
@@ -231,7 +233,7 @@ def record(gid: str, episodes: int, seed: int, keep_failures: bool = False,
         for t in range(T + 1):
             ep["obs"].append(obs["observation"])
             ep["achieved_goal"].append(obs["achieved_goal"])
-            for k, v in oe.get_sim_state(env).items():
+            for k, v in demo_file.get_sim_state(env).items():
                 ep[k].append(v)
             if t == T:
                 break
@@ -275,8 +277,8 @@ def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:
 def to_minari(dataset_id: str, gid: str, demos: Demos) -> str:
     """Write `demos` of env `gid` as a local Minari dataset, with the env's rewards and per-step
     is_success (reward 0: the goal met, as first_success_steps counts it) beside the simulator states."""
-    env = oe.make_env(oe.Config(env=gid, demos="none"))
-    reward_fn = oe.goal_reward_fn(env)
+    env = envs.make_env(oe.Config(env=gid, demos="none"))
+    reward_fn = envs.goal_reward_fn(env)
     goal_in_force = np.concatenate([demos.g[:, :1], demos.g], axis=1)     # at the reset, then after each step
     is_success = reward_fn(demos.ag, goal_in_force) == 0
     return demo_file.write_minari(dataset_id, demos, reward_fn(demos.ag[:, 1:], demos.g), is_success, env.spec)
@@ -284,7 +286,7 @@ def to_minari(dataset_id: str, gid: str, demos: Demos) -> str:
 
 def ensure_cached(cfg: oe.Config):
     """Make the scripted demos that `--demos auto` reads (demo_file.cache_path) if they are not there yet."""
-    gid = oe.env_id(cfg.env)
+    gid = envs.env_id(cfg.env)
     path = cache_path(gid, cfg.n_demos)
     if cfg.uses_demos and cfg.demos == "auto" and not os.path.isfile(path):
         print(f"making {cfg.n_demos} scripted demonstrations for {gid} -> {path}", flush=True)
@@ -312,15 +314,15 @@ def demonstrator_video(args) -> int:
     """`--video FILE`: the scripted demonstrator (with the imperfections asked for) on video."""
     import video
     if os.path.splitext(args.video)[1].lower() not in (".mp4", ".gif"):
-        raise oe.UsageError(f"--video writes .mp4 or .gif, not {args.video}")
+        raise errors.UsageError(f"--video writes .mp4 or .gif, not {args.video}")
     if os.path.exists(args.video) and not args.force:
-        raise oe.UsageError(f"{args.video} exists; pass --force to overwrite it")
-    oe.check_writable(args.video, "video")
-    gid = oe.env_id(args.env)
+        raise errors.UsageError(f"{args.video} exists; pass --force to overwrite it")
+    runlog.check_writable(args.video, "video")
+    gid = envs.env_id(args.env)
     if gid not in DEMONSTRATORS:
-        raise oe.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
+        raise errors.UsageError(f"no scripted demonstrator for {gid}; there is one for {', '.join(DEMONSTRATORS)}")
     video.use_offscreen_gl()
-    env = oe.make_env(oe.Config(env=gid, demos="none"), render_size=video.SIZE)
+    env = envs.make_env(oe.Config(env=gid, demos="none"), render_size=video.SIZE)
     imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
     rng = np.random.default_rng(args.seed)
 
@@ -328,7 +330,7 @@ def demonstrator_video(args) -> int:
         return ImperfectDemonstrator(DEMONSTRATORS[gid], imperfect, rng, env.spec.max_episode_steps) \
             if imperfect.any() else DEMONSTRATORS[gid]
     frames, successes = video.record_episodes(env, new_policy, args.episodes, args.seed)
-    oe.write_atomically(args.video, lambda tmp: video.write(tmp, frames), "video")
+    runlog.write_atomically(args.video, lambda tmp: video.write(tmp, frames), "video")
     print(f"{gid}: demonstrator video, {len(successes)} episodes, {sum(successes)} successful -> {args.video}")
     return 0
 
@@ -344,13 +346,13 @@ def check_demo_flags(args):
     """Every numeric flag finite and in its range, in every mode, or a one-line UsageError naming it."""
     for name in ("noise", "slowdown", "detour", "success_rate", "perturb"):
         if not math.isfinite(getattr(args, name)):
-            raise oe.UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(args, name)}")
+            raise errors.UsageError(f"--{name.replace('_', '-')} must be a finite number, got {getattr(args, name)}")
     if not 1 <= args.episodes <= MAX_EPISODES:
-        raise oe.UsageError(f"--episodes must be in [1, {MAX_EPISODES:,}], got {args.episodes}")
+        raise errors.UsageError(f"--episodes must be in [1, {MAX_EPISODES:,}], got {args.episodes}")
     if not 0 <= args.seed <= MAX_SEED:
-        raise oe.UsageError(f"--seed must be in [0, {MAX_SEED:,}], got {args.seed}")
+        raise errors.UsageError(f"--seed must be in [0, {MAX_SEED:,}], got {args.seed}")
     if args.noise < 0 or args.perturb < 0 or args.slowdown < 1 or args.detour < 0 or not 0 <= args.success_rate <= 1:
-        raise oe.UsageError("--noise, --perturb and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
+        raise errors.UsageError("--noise, --perturb and --detour must be >= 0, --slowdown >= 1, --success-rate in [0, 1]")
 
 
 def main(argv=None) -> int:
@@ -385,37 +387,37 @@ def main(argv=None) -> int:
         args.episodes = VIDEO_EPISODES if args.video else RECORDED_EPISODES
     check_demo_flags(args)
     if args.describe:
-        env = oe.make_env(oe.Config(env=args.env, demos="none"))
-        d = load(args.describe, oe.env_id(args.env), oe.env_dims(env))
-        summary = oe.summarise_episodes(d.success, first_success_steps(d, oe.goal_reward_fn(env)))
-        print(f"{args.describe}: " + oe.success_text(summary))
+        env = envs.make_env(oe.Config(env=args.env, demos="none"))
+        d = load(args.describe, envs.env_id(args.env), envs.env_dims(env))
+        summary = runlog.summarise_episodes(d.success, first_success_steps(d, envs.goal_reward_fn(env)))
+        print(f"{args.describe}: " + runlog.success_text(summary))
         return 0
     if args.video:
         return demonstrator_video(args)
     if args.pictures:
         import video
         video.use_offscreen_gl()
-        blocks = int(oe.env_id(args.env)[len("FetchStack")]) if oe.env_id(args.env).startswith("FetchStack") else 0
+        blocks = int(envs.env_id(args.env)[len("FetchStack")]) if envs.env_id(args.env).startswith("FetchStack") else 0
         if not blocks:
-            raise oe.UsageError("--pictures draws a FetchStack reset and tower: give --env FetchStack1 ... FetchStack6")
+            raise errors.UsageError("--pictures draws a FetchStack reset and tower: give --env FetchStack1 ... FetchStack6")
         print("\n".join(stack_pictures(blocks, args.pictures, args.seed if args.seed != DEMO_SEED else 0)))
         return 0
-    gid = oe.env_id(args.env)
+    gid = envs.env_id(args.env)
     if args.to_minari:
         demo_file.new_minari_path(args.to_minari)      # refuse an existing name before any recording
     if args.source:
         if not args.to_minari:
-            raise oe.UsageError("--from FILE converts a demo file: give --to-minari NAME")
-        d = load(args.source, gid, oe.env_dims(oe.make_env(oe.Config(env=gid, demos="none"))))
+            raise errors.UsageError("--from FILE converts a demo file: give --to-minari NAME")
+        d = load(args.source, gid, envs.env_dims(envs.make_env(oe.Config(env=gid, demos="none"))))
         path = to_minari(args.to_minari, gid, d)
         print(f"{gid}: {len(d.u)} demonstrations of {args.source} -> Minari dataset {args.to_minari} ({path})")
         return 0
     if not args.out and not args.to_minari:
-        raise oe.UsageError("--out FILE or --to-minari NAME is required (or --describe FILE or --video FILE)")
+        raise errors.UsageError("--out FILE or --to-minari NAME is required (or --describe FILE or --video FILE)")
     if args.out and os.path.exists(args.out) and not args.force:
-        raise oe.UsageError(f"{args.out} exists; pass --force to overwrite it")
+        raise errors.UsageError(f"{args.out} exists; pass --force to overwrite it")
     if args.out:
-        oe.check_writable(args.out, "demo file")          # before minutes of recording
+        runlog.check_writable(args.out, "demo file")          # before minutes of recording
     imperfect = Imperfections(args.noise, args.slowdown, args.detour, args.success_rate)
     arrays, meta = record(gid, args.episodes, args.seed, keep_failures=args.keep_failures or args.success_rate < 1,
                           imperfect=imperfect, perturb=args.perturb)

@@ -47,7 +47,10 @@ import torch
 
 import cli
 import demos
+import envs
+import errors
 import oe
+import runlog
 
 WORST_FRACTION = 0.01        # the "worst 1% of rows" of table 1
 LATEST_EPISODES = 500        # the agent episodes of table 4: the latest, the policy's own
@@ -58,13 +61,13 @@ def restore(path: str) -> oe.Run:
     """The run as it was when its checkpoint was written: networks, buffer, demonstrations."""
     ckpt = cli.checkpoint_for(path, {})
     if cli.is_policy(ckpt):
-        raise oe.UsageError(f"{path} is a policy file: it holds no critic or replay buffer to diagnose")
+        raise errors.UsageError(f"{path} is a policy file: it holds no critic or replay buffer to diagnose")
     cfg = oe.Config(**ckpt["config"])
     if cfg.bc_only:
-        raise oe.UsageError(f"{path} is a BC-alone run: it has no critic to diagnose")
+        raise errors.UsageError(f"{path} is a BC-alone run: it has no critic to diagnose")
     demos.ensure_cached(cfg)
     run = oe.Run(cfg)
-    run.load_state_dict(ckpt)
+    runlog.load_run_state(run, ckpt)
     return run
 
 
@@ -283,16 +286,16 @@ def main(argv=None) -> int:
     p.add_argument("--bins", type=int, default=10, help="bins of demo time steps for table 2")
     args = p.parse_args(argv)
     if args.batches < 1 or args.bins < 1:
-        raise oe.UsageError("--batches and --bins must be at least 1")
+        raise errors.UsageError("--batches and --bins must be at least 1")
     run = restore(args.run)
-    print(f"{args.run}: {cli.method_name(run.cfg)} on {oe.env_id(run.cfg.env)}, epoch {run.epoch}, "
+    print(f"{args.run}: {cli.method_name(run.cfg)} on {envs.env_id(run.cfg.env)}, epoch {run.epoch}, "
           f"{run.env_steps} env steps\n")
-    errors = bellman_errors(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))
-    print(bellman_table(errors))
+    bellman = bellman_errors(run, args.batches, np.random.default_rng(DIAGNOSIS_SEED))
+    print(bellman_table(bellman))
     if run.demos is not None:
         print()
         print(qfilter_table(qfilter_along_demos(run, min(args.bins, run.demos.u.shape[1]))))
-        sigma_demo = float(np.sqrt(errors["demo rows (R_D)"][:, 0].mean()))
+        sigma_demo = float(np.sqrt(bellman["demo rows (R_D)"][:, 0].mean()))
         print()
         print(outcome_table(qfilter_by_outcome(run, sigma_demo), run, sigma_demo))
         if run.cfg.bc:

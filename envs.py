@@ -84,3 +84,10 @@ def env_dims(env: gym.Env) -> dict:
     if isinstance(act, gym.spaces.Discrete):
         return {**dims, "u": 1, "n_actions": int(act.n)}
     return {**dims, "u": act.shape[0]}
+
+
+def goal_reward_fn(env: gym.Env):
+    """The env's own vectorised r(achieved_goal, desired_goal), with which HER recomputes the reward of
+    every relabelled goal."""
+    compute = env.unwrapped.compute_reward
+    return lambda ag, g: compute(ag, g, None)

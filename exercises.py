@@ -20,6 +20,8 @@ from typing import Callable
 import numpy as np
 import torch
 
+import demo_file
+import envs
 import oe
 
 
@@ -183,10 +185,9 @@ def _reset_reference(env, demos, rng):
 
 
 def _reset_compare(mine, ref):
-    import demo_file
     import demos as demos_module
     gid = "FetchPickAndPlace-v4"
-    env = oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
+    env = envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
     arrays, meta = demos_module.record(gid, 3, seed=11)
     d = demo_file.Demos(arrays["obs"], arrays["achieved_goal"], arrays["desired_goal"], arrays["actions"],
                         arrays["success"], {k: arrays[k] for k in demo_file.STATE_KEYS}, meta)
@@ -198,7 +199,7 @@ def _reset_compare(mine, ref):
         ref_obs = ref(env, d, np.random.default_rng(seed))
         _close(mine_obs["observation"], ref_obs["observation"], "observation after the reset",
                "Draw the demo with rng.integers(E) and then the step with rng.integers(T), set qpos, qvel and "
-               "the mocap pose of that state (oe.set_sim_state does it), and return the observation there.")
+               "the mocap pose of that state (demo_file.set_sim_state does it), and return the observation there.")
         _close(mine_goal, env.unwrapped.goal, "the episode's goal",
                "The goal becomes the demonstration's FINAL achieved goal, ag[episode, -1], not its original goal.")
 

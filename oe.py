@@ -1,21 +1,14 @@
 """Overcoming Exploration in Reinforcement Learning with Demonstrations, in one file.
 
-Nair, McGrew, Andrychowicz, Zaremba, Abbeel, ICRA 2018 (arXiv 1709.10089), built on
-DDPG (Lillicrap et al. 2016) and Hindsight Experience Replay (Andrychowicz et al. 2017, arXiv 1707.01495).
-
-The file reads in the order of the paper:
-  1. Config: every hyperparameter, named by its symbol in the paper.
-  2. Environments: BitFlip, the Gymnasium-Robotics Fetch tasks and FetchStack, under short names (envs.py).
-  3. Networks: actor pi(s, g) and critic Q(s, g, a) (DDPG, multi-goal as in UVFA).
-  4. Normaliser of observations and goals.
+Nair, McGrew, Andrychowicz, Zaremba, Abbeel, ICRA 2018 (arXiv 1709.10089), built on DDPG (Lillicrap et al.
+2016) and Hindsight Experience Replay (Andrychowicz et al. 2017, arXiv 1707.01495). In the paper's order:
+  1. Config: every hyperparameter, named by its symbol in the paper; the settings beyond it at its end.
+  2. Environments (envs.py). 3. Networks: actor pi(s, g) and critic Q(s, g, a). 4. The normaliser.
   5. Replay buffer R of whole episodes; HER relabels goals when a minibatch is sampled.
   6. Demonstrations (Section IV-A): a second buffer R_D and the mixed minibatch of N rows, N_D from R_D.
   7. Losses: the critic's Bellman error, the actor's -J, the BC loss (IV-B), the Q-filter (IV-C).
-  8. The update step and the target networks.
-  9. Rollouts, with resets to demonstration states (IV-D), and the deterministic evaluation.
- 10. The training loop (epochs / cycles / episodes / optimisation steps, as in HER), logging, checkpoints.
- 11. Beside it: the command line in cli.py (flags, their checks, --resume, --play), checkpoints and
-     logs in runlog.py, demo files in demo_file.py, torchrun workers in distributed.py, the envs in envs.py.
+  8. The update step and the target networks.  9. Rollouts, resets to demo states (IV-D), evaluation.
+ 10. Not the paper: the training loop of HER's code, logging and checkpoints (files in runlog.py).
 
 Equations, in the paper's notation (s includes the goal g):
   critic  y = r + gamma * Q'(s', pi'(s')),  clipped to [r_min/(1-gamma), 0];  L_Q = mean (Q(s,a) - y)^2
@@ -24,13 +17,8 @@ Equations, in the paper's notation (s includes the goal g):
   resets  with probability reset_prob a training episode starts in a state s_i of a demonstration,
           with that demonstration's final achieved goal as its goal                          (IV-D)
 
-Deviations from the paper and the choices it leaves open (target clipping, the normaliser, L_BC as a
-sum with lambda2 = 1/N_D, HER on demo rows, reset_prob = 0.25, scripted demonstrators, DQN for the
-discrete bit-flipping toy) are listed, with their reasons, in the README; each is cited where it is coded.
-
-Run:  python oe.py                                  (the paper's method on FetchPickAndPlace)
-      python oe.py --env FetchPickAndPlace --demos none      (HER alone)
-      python oe.py --env BitFlip --n-bits 15 --hidden 256 --layers 1 --epochs 12   (DQN + HER on the toy)
+The deviations and the choices the paper leaves open are in docs/deviations.md; each is cited where coded.
+Run: python oe.py (the paper's method on FetchPickAndPlace); python oe.py --recipes; python oe.py --help.
 """
 from __future__ import annotations
 
@@ -48,22 +36,24 @@ import torch
 import torch.nn as nn
 
 import demo_file
-from demo_file import get_sim_state, set_sim_state, sim_state_shapes  # noqa: F401  (the simulator states of IV-D)
+from demo_file import set_sim_state, sim_state_shapes
 from distributed import allreduce_grads, allreduce_sum, barrier, broadcast_parameters, gather_to_first, world
-from envs import (  # noqa: F401  (section 2, the environments; the scripts and tests use them as oe.*)
-    SPARSE_MIN_REWARD, achieved_goal_in_observation, env_dims, env_id, make_env, min_reward)
-from errors import TrainingFault, UsageError  # noqa: F401  (the one-line errors; cli.py and the tests use oe.*)
+from envs import achieved_goal_in_observation, env_dims, env_id, goal_reward_fn, make_env, min_reward
+from errors import UsageError
 from hardware import native_bf16_matmuls
-from runlog import (  # noqa: F401  (the run's files; cli.py, demos.py and the tests use them as oe.*)
-    CHECKPOINT, CHECKPOINT_FORMAT, TIMING_FIELDS, _progress, check_finite, check_writable, epoch_row, epoch_summary,
-    load_checkpoint, load_run_state, log_tensorboard, run_state, save_checkpoint, start_run_dir, success_text,
-    summarise_episodes, tensorboard_writer, write_atomically, write_logs)
+from runlog import (CHECKPOINT, _progress, check_finite, epoch_row, epoch_summary, load_run_state, log_tensorboard,
+                    run_state, save_checkpoint, start_run_dir, tensorboard_writer, write_logs)
 
 # == 1. Config =====================================================================================
 
 def F(default, help):
     """A config field with its --help text (the paper symbol and where the value comes from)."""
     return field(default=default, metadata={"help": help})
+
+
+def B(default, help):
+    """A setting beyond the paper: its default is the paper's form (off), its --help says so."""
+    return field(default=default, metadata={"help": "beyond the paper: " + help, "beyond": True})
 
 
 @dataclass
@@ -80,16 +70,13 @@ class Config:
     num_envs: int = F(2, "episodes per cycle, envs stepped in lockstep (HER: rollout batch 2)")
     optim_steps: int = F(40, "optimisation steps per cycle (HER: 40)")
     test_episodes: int = F(10, "deterministic test episodes per evaluation (HER: 10)")
-    test_target_policy: bool = F(False, "beyond the paper: test the Polyak-averaged target actor too")
     # DDPG
     hidden: int = F(256, "units per hidden layer (HER: 256)")
     layers: int = F(3, "hidden layers of actor and critic (HER: 3)")
     lr_actor: float = F(1e-3, "Adam learning rate of the actor (HER: 1e-3)")
     lr_critic: float = F(1e-3, "Adam learning rate of the critic (HER: 1e-3)")
-    actor_weight_decay: float = F(0.0, "beyond the paper: the actor's AdamW weight decay (0: Adam)")
     gamma: float = F(0.98, "gamma, discount (HER: 0.98)")
     polyak: float = F(0.95, "tau: target <- tau*target + (1-tau)*main after each cycle (HER: 0.95)")
-    target_noise: float = F(0.0, "beyond the paper: TD3's target policy smoothing, std of the noise on pi'(s') in y")
     batch_size: int | None = F(None, "N, minibatch rows (None: 256 without demos as in HER, 1024 with, the paper)")
     buffer_size: int = F(1_000_000, "|R|, transitions kept in the agent's replay buffer (HER: 1e6)")
     action_l2: float = F(1.0, "weight of the L2 penalty on the actor's actions (HER: 1.0)")
@@ -98,10 +85,6 @@ class Config:
     clip_obs: float = F(200.0, "raw observations and goals are clipped to +-this (HER: 200)")
     norm_clip: float = F(5.0, "normalised inputs are clipped to +-this (HER: 5)")
     norm_eps: float = F(0.01, "lower bound of the normaliser's std (HER: 0.01)")
-    goal_relative: bool = F(False, "beyond the paper: the networks also see g - achieved goal (read from o), "
-                            "where each object still has to go")
-    norm_demos_only: bool = F(False, "beyond the paper: the normaliser is fitted to the demonstrations alone (as BC "
-                              "alone's is), not to the agent's episodes too")
     # HER
     her: bool = F(True, "relabel goals with Hindsight Experience Replay")
     her_strategy: str = F("final", "final (the paper's: the episode's last achieved goal) or future")
@@ -114,12 +97,9 @@ class Config:
     lambda2: float | None = F(None, "lambda2, weight of grad L_BC (None: 1/N_D, as in baselines)")
     bc: bool = F(True, "behaviour-cloning loss on the demo rows (Section IV-B)")
     qfilter: bool = F(True, "Q-filter: BC only where Q(s,a_demo) > Q(s,pi(s)) (Section IV-C)")
-    qfilter_margin: float = F(0.0, "beyond the paper: drop BC only where Q(s,pi) wins by > this many RMS critic errors")
     resets: bool = F(True, "start some training episodes from demonstration states (Section IV-D)")
     bc_only: bool = F(False, "behaviour cloning alone (the paper's BC baseline): no critic, reward, filter or resets")
     reset_prob: float = F(0.25, "probability of a demo-state reset per training episode (our choice)")
-    demo_hindsight: bool = F(False, "beyond the paper: every R_D row's goal relabelled by HER's strategy (not k/(k+1) "
-                             "of them): goals the demos reached, a failed demo's too")
     # run
     run_dir: str = F("", "where logs and checkpoints go ('': runs/<env>-<method>-s<seed>)")
     torch_threads: int = F(1, "torch threads per process (1: small MLPs gain little, and runs share the cores)")
@@ -127,6 +107,15 @@ class Config:
                        "natively (decided when the run starts; a resume keeps it)")
     device: str = F("cpu", "torch device of the networks and minibatches: cpu, cuda or auto; acting stays on the CPU")
     progress: bool = F(True, "show a progress bar")
+    # beyond the paper: each a flag of its own, whose default (off) is the paper's form
+    qfilter_margin: float = B(0.0, "widen the Q-filter: drop a demo action only where Q(s, pi) wins by > this many "
+                              "RMS Bellman errors of the critic")
+    actor_weight_decay: float = B(0.0, "the actor's AdamW weight decay (0: the paper's Adam)")
+    target_noise: float = B(0.0, "TD3's target policy smoothing: std of the noise on pi'(s') in the critic's y")
+    goal_relative: bool = B(False, "the networks also see g - achieved goal (read from o): where each object must go")
+    norm_demos_only: bool = B(False, "the normaliser fitted to the demonstrations alone, not the agent's episodes too")
+    demo_hindsight: bool = B(False, "every R_D row's goal relabelled by HER's strategy (the paper: k/(k+1) of them)")
+    test_target_policy: bool = B(False, "test the Polyak-averaged target actor too, every epoch")
 
     @property
     def uses_demos(self) -> bool:
@@ -173,18 +162,14 @@ class Config:
             precision="bf16" if self.bf16 else "fp32")
 
 
-# == 2. Environments ===============================================================================
-# envs.py builds them under short names (env_id, make_env), with r_min (min_reward) and the sizes of o, g, u
-# and T (env_dims) that the networks and buffers below are built from.
+# == 2. Environments: envs.py, by short name (make_env), with r_min and the sizes of o, g, u and T ===
 
 # == 3. Networks: pi(s, g) -> a in [-1, 1]^|A|, and Q(s, g, a) =====================================
 
 def mlp(n_in: int, n_out: int, hidden: int, layers: int) -> nn.Sequential:
     sizes = [n_in] + [hidden] * layers
-    mods = []
-    for a, b in zip(sizes[:-1], sizes[1:]):
-        mods += [nn.Linear(a, b), nn.ReLU(inplace=True)]
-    return nn.Sequential(*mods, nn.Linear(sizes[-1], n_out))
+    hidden_layers = [m for a, b in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(a, b), nn.ReLU(inplace=True))]
+    return nn.Sequential(*hidden_layers, nn.Linear(sizes[-1], n_out))
 
 
 def mlp_forward(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
@@ -247,10 +232,6 @@ class Normalizer:
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return torch.clamp((x - self._mean_t) / self._std_t, -self.clip, self.clip)
 
-    def numpy(self, x: np.ndarray) -> np.ndarray:
-        """The same map on a numpy array (for acting, see Agent.act)."""
-        return np.clip((x - self.mean) / self.std, -self.clip, self.clip)
-
     def state_dict(self) -> dict:
         return {"sum": torch.from_numpy(self.sum), "sumsq": torch.from_numpy(self.sumsq), "count": self.count}
 
@@ -270,7 +251,7 @@ class EpisodeBuffer:
 
     def __init__(self, max_episodes: int, dims: dict):
         T = dims["T"]
-        self.max_episodes, self.T = max_episodes, T
+        self.max_episodes = max_episodes
         self.data = {"o": np.zeros((max_episodes, T + 1, dims["o"]), np.float32),
                      "ag": np.zeros((max_episodes, T + 1, dims["g"]), np.float32),
                      "g": np.zeros((max_episodes, T, dims["g"]), np.float32),
@@ -329,12 +310,6 @@ def sample_her_transitions(data: dict, n_episodes: int, n: int, strategy: str, k
     if reward_fn is not None:                                 # BC alone reads no reward
         batch["r"] = np.asarray(reward_fn(data["ag"][ep, t + 1], g), np.float32)
     return batch
-
-
-def goal_reward_fn(env: gym.Env):
-    """The env's own vectorised r(achieved_goal, desired_goal), used for every relabelled goal."""
-    compute = env.unwrapped.compute_reward
-    return lambda ag, g: compute(ag, g, None)
 
 
 # == 6. Demonstrations (Section IV-A): the demo buffer R_D and the mixed minibatch =================
@@ -482,10 +457,9 @@ class Agent:
         return dims["o"] + dims["g"] * (2 if self.ag_in_o is not None else 1)
 
     def inputs(self, o: np.ndarray, g: np.ndarray) -> torch.Tensor:
-        """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised. With --goal-relative (beyond
-        the paper) |g| more, g - ag in the goal normaliser's units, ag the achieved goal inside o: the
-        demonstrator's moves depend on where each block is from its target, and with 100 demos' layouts
-        an MLP learns that difference from absolute positions only where the demos went."""
+        """(B, |o| + |g|): raw o and g clipped to +-clip_obs, then normalised (UVFA's s || g). With
+        --goal-relative (beyond the paper) |g| more: g - ag in the goal normaliser's units, ag the achieved
+        goal inside o, where each object still has to go."""
         c = self.cfg.clip_obs
         o = torch.as_tensor(np.clip(o, -c, c), dtype=torch.float32, device=self.device)
         g = torch.as_tensor(np.clip(g, -c, c), dtype=torch.float32, device=self.device)
@@ -500,14 +474,9 @@ class Agent:
         self.g_norm.update(np.clip(transitions["g"], -c, c))
 
     def acting_forward(self, o: np.ndarray, g: np.ndarray) -> np.ndarray:
-        """The acting network's output (before the actor's tanh) for a few envs, in numpy on views of its
-        parameters: at such batches torch's per-operation dispatch costs more than the arithmetic."""
-        c = self.cfg.clip_obs
-        o, g = np.clip(o, -c, c), np.clip(g, -c, c)
-        x = [self.o_norm.numpy(o), self.g_norm.numpy(g)]
-        if self.ag_in_o is not None:                 # as Agent.inputs
-            x.append(x[1] - self.g_norm.numpy(o[:, self.ag_in_o]))
-        x = np.concatenate(x, axis=-1)
+        """The acting network's output (before the actor's tanh) for a few envs: Agent.inputs, then the
+        layers in numpy on views of the parameters (at such batches cheaper than torch's dispatch)."""
+        x = self.inputs(o, g).cpu().numpy()
         for w_t, b in self._acting_layers[:-1]:
             x = np.maximum(x @ w_t + b, 0.0)
         w_t, b = self._acting_layers[-1]
@@ -716,14 +685,14 @@ def evaluate(envs: list, agent: Agent, dims: dict, n_episodes: int, rng: np.rand
     return float(total / count)
 
 
-# == 10. Training loop, logging, checkpoints =======================================================
+# == 10. Not the paper: HER's training loop, logging, checkpoints, the seeds ========================
 
 RANK_SEED_STRIDE = 1_000_003     # worker r draws from seed + r * stride: distinct streams from one seed
 ENV_SEEDS_PER_RUN = 10_000       # env seeds of run seed s start at s * this (train envs, then test envs)
 
 
 class Run:
-    """Everything a training run holds; what `state_dict` returns is exactly what a resume needs."""
+    """Everything a training run holds (runlog.run_state is what a resume needs of it)."""
 
     def __init__(self, cfg: Config):
         self.cfg = cfg = cfg.resolved()
@@ -784,9 +753,8 @@ class Run:
             self.agent.refresh_acting_weights()
             return ep_stats
         self.buffer.store(ep)
-        # the normaliser sees the new episodes' transitions, relabelled as training will see them; under
-        # --norm-demos-only it keeps the demos' statistics of Run.__init__: the agent's failing episodes (blocks
-        # tumbled, knocked off the table) widen its std several times in the blocks' heights and rotations
+        # the normaliser sees the new episodes' transitions, relabelled as training will see them (HER code);
+        # --norm-demos-only keeps the demos' statistics of Run.__init__
         if not cfg.norm_demos_only:
             self.agent.update_normalizer(sample_her_transitions(
                 ep, len(self.envs), len(self.envs) * dims["T"], cfg.strategy, cfg.her_k, self.reward_fn, self.rng))
@@ -797,12 +765,6 @@ class Run:
         self.agent.refresh_acting_weights()
         return ep_stats
 
-    def state_dict(self) -> dict:
-        """Exactly what a resume needs (runlog.run_state; with workers, every rank calls it together)."""
-        return run_state(self, gather_to_first)
-
-    def load_state_dict(self, d: dict):
-        load_run_state(self, d)
 
 
 def train(cfg: Config, resume: dict | None = None) -> Run:
@@ -811,17 +773,14 @@ def train(cfg: Config, resume: dict | None = None) -> Run:
     cfg = run.cfg
     writer = run.rank == 0                          # only rank 0 logs and checkpoints
     if resume is not None:
-        try:
-            run.load_state_dict(resume)
-        except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
-            raise UsageError(f"the checkpoint does not fit this run ({type(e).__name__}: {e})") from None
+        load_run_state(run, resume)
     elif writer:
         start_run_dir(run)
     tensorboard = tensorboard_writer(run) if writer else None
     while run.epoch < cfg.epochs:
         row = run.train_epoch()
         check_finite(run, row)
-        state = run.state_dict()                    # every worker takes part: it gathers their buffers
+        state = run_state(run, gather_to_first)     # exactly what a resume needs; every worker's buffer gathered
         if writer:
             print(epoch_summary(row, cfg.epochs), flush=True)
             # the checkpoint first: the logs are made from its history, so a resume rewrites them if

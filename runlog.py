@@ -82,7 +82,14 @@ def run_state(run, gather) -> dict:
 
 def load_run_state(run, d: dict):
     """Everything of a checkpoint back into run, exactly: the shared state, and this rank's own buffer
-    and generators."""
+    and generators; a checkpoint whose parts do not fit the run is one UsageError."""
+    try:
+        restore_run_state(run, d)
+    except (KeyError, IndexError, TypeError, ValueError, RuntimeError, AttributeError) as e:
+        raise UsageError(f"the checkpoint does not fit this run ({type(e).__name__}: {e})") from None
+
+
+def restore_run_state(run, d: dict):
     if d["dims"] != run.dims:
         raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {run.cfg.env}: {run.dims}")
     # checkpoints of single-process runs before per-worker state kept it at the top level

@@ -31,7 +31,12 @@ old, new = sys.argv[1:]
 same = True
 for name in sorted(d for d in os.listdir(old) if os.path.isdir(os.path.join(old, d))):
     a, b = rows(os.path.join(old, name, "progress.csv")), rows(os.path.join(new, name, "progress.csv"))
-    print(f"{name}: {len(a)} epochs, {'identical' if a == b else 'DIFFERENT'}")
+    # a column that only one side logs (one added or retired) is named, and the others compared
+    only = sorted(set(a[0]) ^ set(b[0])) if a and b else []
+    common = set(a[0]) & set(b[0]) if a and b else set()
+    a, b = ([{k: r[k] for k in common} for r in rows_] for rows_ in (a, b))
+    print(f"{name}: {len(a)} epochs, {'identical' if a == b else 'DIFFERENT'}"
+          + (f" (columns on one side only: {', '.join(only)})" if only else ""))
     same &= a == b
 sys.exit(0 if same else 1)
 PY

@@ -5,6 +5,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import torch  # noqa: E402
 
+import runlog  # noqa: E402
 import oe  # noqa: E402
 
 out = sys.argv[1]
@@ -22,7 +23,7 @@ torch.save({"params": {f"{name}.{k}": v for name in ("actor", "critic", "actor_t
 # an exact resume with 2 workers: 1 epoch, then resumed to 2, ends as the uninterrupted run did
 split = oe.dataclasses.replace(cfg, epochs=1, run_dir=os.path.join(out, "split"))
 oe.train(split)
-resumed = oe.train(oe.dataclasses.replace(split, epochs=2), resume=oe.load_checkpoint(split.run_dir))
+resumed = oe.train(oe.dataclasses.replace(split, epochs=2), resume=runlog.load_checkpoint(split.run_dir))
 torch.save({name: getattr(resumed.agent, name).state_dict() for name in ("actor", "critic")} |
            {"buffer_o": torch.from_numpy(resumed.buffer.data["o"][:resumed.buffer.size])},
            os.path.join(out, f"resumed{run.rank}.pt"))

@@ -17,6 +17,9 @@ from hypothesis import given, settings, strategies as st
 import cli
 import demo_file
 import demos
+import envs
+import errors
+import runlog
 import oe
 from npz_edits import rewrite
 
@@ -26,7 +29,7 @@ PICK = "FetchPickAndPlace-v4"
 
 @pytest.fixture(scope="module")
 def pick_env():
-    return oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
+    return envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +70,7 @@ def compressed_zeros_npz(path, shapes: dict, meta: dict):
 
 
 def pick_shapes(episodes, env):
-    dims, states = oe.env_dims(env), oe.sim_state_shapes(env)
+    dims, states = envs.env_dims(env), demo_file.sim_state_shapes(env)
     T = dims["T"]
     shapes = {"obs": ((episodes, T + 1, dims["o"]), np.float32), "achieved_goal": ((episodes, T + 1, dims["g"]), np.float32),
               "desired_goal": ((episodes, T, dims["g"]), np.float32), "actions": ((episodes, T, dims["u"]), np.float32),
@@ -83,7 +86,7 @@ def test_a_file_declaring_many_episodes_is_read_only_as_far_as_the_episodes_used
     unpacked = sum(int(np.prod(s)) * np.dtype(t).itemsize for s, t in shapes.values())
     assert os.path.getsize(path) < unpacked / 500                 # megabytes that unpack to gigabytes
     tracemalloc.start()
-    d = demo_file.load(path, PICK, oe.env_dims(pick_env), episodes=2, state_shapes=oe.sim_state_shapes(pick_env))
+    d = demo_file.load(path, PICK, envs.env_dims(pick_env), episodes=2, state_shapes=demo_file.sim_state_shapes(pick_env))
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert len(d.u) == 2 and d.states["qpos"].shape[0] == 2
@@ -94,13 +97,13 @@ def test_asking_for_more_demos_than_a_file_holds_is_refused_before_reading(tmp_p
     path = str(tmp_path / "few.npz")
     compressed_zeros_npz(path, pick_shapes(3, pick_env), {"env_id": PICK})
     with pytest.raises(demo_file.DemoFileError, match="--n-demos 5, but .* holds only 3"):
-        demo_file.load(path, PICK, oe.env_dims(pick_env), episodes=5)
+        demo_file.load(path, PICK, envs.env_dims(pick_env), episodes=5)
 
 
 def test_a_huge_meta_entry_is_refused_unread(tmp_path, pick_file, pick_env):
     bad = rewrite(pick_file, tmp_path / "meta.npz", meta=np.array("x" * (demo_file.MAX_META_BYTES + 1)))
     with pytest.raises(demo_file.DemoFileError, match="meta entry"):
-        demo_file.load(bad, PICK, oe.env_dims(pick_env), episodes=1)
+        demo_file.load(bad, PICK, envs.env_dims(pick_env), episodes=1)
 
 
 # -- 3. simulator states must fit the env --------------------------------------------------------
@@ -116,8 +119,8 @@ def test_simulator_states_that_do_not_fit_the_env_are_refused_before_training(
     monkeypatch.chdir(tmp_path)                              # MuJoCo would write MUJOCO_LOG.TXT here
     bad = rewrite(pick_file, tmp_path / "bad.npz", **change)
     cfg = oe.Config(env="FetchPickAndPlace", demos=bad, n_demos=3)
-    with pytest.raises(oe.UsageError, match=words):
-        oe.demos_for_run(cfg, oe.env_dims(pick_env), state_shapes=oe.sim_state_shapes(pick_env))
+    with pytest.raises(errors.UsageError, match=words):
+        oe.demos_for_run(cfg, envs.env_dims(pick_env), state_shapes=demo_file.sim_state_shapes(pick_env))
     assert not os.path.exists(tmp_path / "MUJOCO_LOG.TXT")
 
 
@@ -134,7 +137,7 @@ def test_a_demo_files_env_id_with_newlines_stays_on_one_escaped_line(tmp_path, p
 
 def test_any_error_text_is_printed_on_one_line(capsys):
     def main(argv):
-        raise oe.UsageError("first\nsecond\r\x1b[2Jthird")
+        raise errors.UsageError("first\nsecond\r\x1b[2Jthird")
     assert one_error_line(cli_error(capsys, main, [])) == "error: first\\nsecond\\r\\x1b[2Jthird"
 
 
@@ -296,8 +299,8 @@ def test_a_malformed_checkpoint_is_one_line_on_play_and_resume(good_run, tmp_pat
     import torch
     d = tmp_path / "copy"
     shutil.copytree(good_run, d)
-    ckpt = oe.load_checkpoint(str(d))
-    torch.save(damage(ckpt), d / oe.CHECKPOINT)
+    ckpt = runlog.load_checkpoint(str(d))
+    torch.save(damage(ckpt), d / runlog.CHECKPOINT)
     before = {f: (d / f).read_bytes() for f in os.listdir(d) if (d / f).is_file()}
     line = cli_error(capsys, cli.main, [mode, str(d)] + (["--epochs", "2"] if mode == "--resume" else []))
     assert words in line, line

@@ -36,7 +36,7 @@ def test_the_worker_comparison_passes_on_only_oe_flags():
 def test_the_speed_table_gives_each_precision_beside_the_plain_fp32_update_and_the_worker_rates(tmp_path):
     demo_file = str(tmp_path / "d.npz")
     demos.save(demo_file, *demos.record("FetchPickAndPlace-v4", 3, seed=1))
-    table = benchmark.speed_table(seconds=0.05, workers=2, epochs=2, cycles=1, threads=1, envs=("FetchReach",),
+    table = benchmark.speed_table(seconds=0.05, workers=2, epochs=2, cycles=1, threads=1, env_names=("FetchReach",),
                                   demos=demo_file)
     for row in ("| 256 |", "| 1024 |", "plain fp32 eager", "oe.py bf16 / plain fp32", "| FetchReach | fp32 |",
                 "| FetchReach | bf16 |", "2 workers / 1", "native bf16 matmuls"):

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import cli
+import runlog
 import oe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -25,11 +26,11 @@ def run_cli(*args, cwd=ROOT):
 
 def rows(run_dir):
     with open(os.path.join(run_dir, "progress.csv")) as f:
-        return [{k: v for k, v in r.items() if k not in oe.TIMING_FIELDS} for r in csv.DictReader(f)]
+        return [{k: v for k, v in r.items() if k not in runlog.TIMING_FIELDS} for r in csv.DictReader(f)]
 
 
 def params(run_dir):
-    ckpt = oe.load_checkpoint(run_dir)
+    ckpt = runlog.load_checkpoint(run_dir)
     return {f"{net}.{k}": v for net in ("actor", "critic", "actor_targ", "critic_targ")
             for k, v in ckpt["agent"][net].items()}
 
@@ -77,7 +78,7 @@ def test_a_run_writes_csv_png_config_and_checkpoint_and_play_evaluates_it(tmp_pa
     d = tmp_path / "run"
     cli.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
     assert {"progress.csv", "success.png", "config.json", "checkpoint.pt"} <= set(os.listdir(d))
-    ckpt = oe.load_checkpoint(str(d))
+    ckpt = runlog.load_checkpoint(str(d))
     assert {"agent", "workers", "config", "epoch"} <= set(ckpt)
     assert {"buffer", "rng", "torch_rng", "env_rngs"} <= set(ckpt["workers"][0])
     assert set(ckpt["agent"]) >= {"actor_opt", "critic_opt", "o_norm", "g_norm"}
@@ -91,7 +92,7 @@ def test_play_with_target_policy_acts_with_the_target_networks_weights(tmp_path,
     d = tmp_path / "run"
     flags = TINY if agent == "ddpg" else [f for f in TINY if f != "--no-discrete-bitflip"]
     cli.main(flags + ["--epochs", "1", "--run-dir", str(d)])
-    ckpt = oe.load_checkpoint(str(d))
+    ckpt = runlog.load_checkpoint(str(d))
     cfg = oe.Config(**{**ckpt["config"], "demos": "none"})
     trained, target = ("actor", "actor_targ") if agent == "ddpg" else ("q", "q_targ")
     assert not all(torch.equal(v, ckpt["agent"][target][k]) for k, v in ckpt["agent"][trained].items())
@@ -140,7 +141,7 @@ def test_bc_alone_keeps_a_polyak_average_of_its_actor_for_its_target_policy(tmp_
             "--optim-steps", "2", "--demo-rows", "8", "--hidden", "16", "--layers", "1", "--test-episodes", "2",
             "--polyak", "0.5", "--no-progress", "--test-target-policy"]
     cli.main(args + ["--epochs", "1", "--run-dir", str(d)])
-    ckpt = oe.load_checkpoint(str(d))
+    ckpt = runlog.load_checkpoint(str(d))
     initial = oe.Run(oe.Config(**ckpt["config"])).agent.actor_targ.state_dict()
     for k, v in ckpt["agent"]["actor_targ"].items():     # moved from its initial weights, trailing the actor
         assert not torch.equal(v, initial[k]) and not torch.equal(v, ckpt["agent"]["actor"][k]), k
@@ -148,10 +149,10 @@ def test_bc_alone_keeps_a_polyak_average_of_its_actor_for_its_target_policy(tmp_
 
 
 def test_when_no_episode_succeeds_the_median_steps_to_success_is_none_not_nan():
-    never = oe.summarise_episodes(np.zeros(4), np.full(4, np.nan))
-    assert oe.success_text(never) == "success 0.000 over 4 episodes, median steps to success none"
-    twice = oe.summarise_episodes(np.array([1.0, 0.0, 1.0, 0.0]), np.array([10, np.nan, 20, np.nan]))
-    assert oe.success_text(twice) == "success 0.500 over 4 episodes, median steps to success 15.0"
+    never = runlog.summarise_episodes(np.zeros(4), np.full(4, np.nan))
+    assert runlog.success_text(never) == "success 0.000 over 4 episodes, median steps to success none"
+    twice = runlog.summarise_episodes(np.array([1.0, 0.0, 1.0, 0.0]), np.array([10, np.nan, 20, np.nan]))
+    assert runlog.success_text(twice) == "success 0.500 over 4 episodes, median steps to success 15.0"
 
 
 def one_line_error(r, *words):
@@ -210,7 +211,7 @@ def test_a_copied_run_resumes_in_the_copy_and_leaves_the_original_alone(tmp_path
 def test_a_checkpoint_of_two_workers_resumes_only_with_two(tmp_path):
     d = tmp_path / "run"
     cli.main(TINY + ["--epochs", "1", "--run-dir", str(d)])
-    ckpt = oe.load_checkpoint(str(d))
+    ckpt = runlog.load_checkpoint(str(d))
     ckpt["workers"] = ckpt["workers"] * 2            # as if written by 2 torchrun workers
     torch.save(ckpt, d / "checkpoint.pt")
     one_line_error(run_cli("--resume", str(d), "--epochs", "2"), "2 worker(s)", "--nproc_per_node=2")
@@ -307,7 +308,7 @@ def test_a_loss_that_turns_nan_stops_the_run_naming_epoch_and_quantity_and_keeps
         tmp_path, monkeypatch, capsys):
     d = str(tmp_path / "run")
     cli.main(TINY + ["--epochs", "1", "--run-dir", d])
-    before = open(os.path.join(d, oe.CHECKPOINT), "rb").read()
+    before = open(os.path.join(d, runlog.CHECKPOINT), "rb").read()
     real_update = oe.Agent.update
 
     def diverging(self, batch, **kw):
@@ -317,8 +318,8 @@ def test_a_loss_that_turns_nan_stops_the_run_naming_epoch_and_quantity_and_keeps
     assert cli.cli(argv=["--resume", d, "--epochs", "3"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: epoch 2: critic_loss is nan") and err.count("\n") == 1
-    assert open(os.path.join(d, oe.CHECKPOINT), "rb").read() == before
-    assert oe.load_checkpoint(d)["epoch"] == 1
+    assert open(os.path.join(d, runlog.CHECKPOINT), "rb").read() == before
+    assert runlog.load_checkpoint(d)["epoch"] == 1
 
 
 def test_a_parameter_that_turns_inf_stops_the_run_naming_it(tmp_path, monkeypatch, capsys):
@@ -333,7 +334,7 @@ def test_a_parameter_that_turns_inf_stops_the_run_naming_it(tmp_path, monkeypatc
     assert cli.cli(argv=TINY + ["--epochs", "2", "--run-dir", str(tmp_path / "run")]) == 1
     err = capsys.readouterr().err
     assert "epoch 1: parameter actor.net.0.weight is not finite" in err and err.count("\n") == 1
-    assert not os.path.exists(tmp_path / "run" / oe.CHECKPOINT)
+    assert not os.path.exists(tmp_path / "run" / runlog.CHECKPOINT)
 
 
 def test_a_failed_checkpoint_write_leaves_the_previous_checkpoint_loadable(tmp_path, monkeypatch, capsys):
@@ -349,16 +350,16 @@ def test_a_failed_checkpoint_write_leaves_the_previous_checkpoint_loadable(tmp_p
     assert cli.cli(argv=["--resume", d, "--epochs", "2"]) == 1
     assert "No space left on device" in capsys.readouterr().err
     monkeypatch.setattr(torch, "save", real_save)
-    assert oe.load_checkpoint(d)["epoch"] == 1
+    assert runlog.load_checkpoint(d)["epoch"] == 1
     assert not [f for f in os.listdir(d) if ".tmp" in f]                # no half-written file left
 
 
 def test_a_checkpoint_carries_its_format_and_an_unknown_format_is_refused_in_one_line(tmp_path):
     d = str(tmp_path / "run")
     cli.main(TINY + ["--epochs", "1", "--run-dir", d])
-    ckpt = oe.load_checkpoint(d)
-    assert ckpt["format"] == oe.CHECKPOINT_FORMAT
-    torch.save({**ckpt, "format": 99}, os.path.join(d, oe.CHECKPOINT))
+    ckpt = runlog.load_checkpoint(d)
+    assert ckpt["format"] == runlog.CHECKPOINT_FORMAT
+    torch.save({**ckpt, "format": 99}, os.path.join(d, runlog.CHECKPOINT))
     out = run_cli("--play", d)
     assert out.returncode == 2 and "has format 99; this oe.py reads format 1" in out.stderr
     assert out.stderr.count("\n") == 1
@@ -402,7 +403,7 @@ def test_resuming_a_finished_run_says_so_and_how_to_extend_it(tmp_path):
 def test_a_checkpoint_of_a_retired_setting_plays_at_its_off_value_and_is_refused_with_its_commit_otherwise(tmp_path):
     run_dir = str(tmp_path / "r")
     assert run_cli(*TINY, "--epochs", "1", "--run-dir", run_dir).returncode == 0
-    ckpt = oe.load_checkpoint(run_dir)
+    ckpt = runlog.load_checkpoint(run_dir)
     for value, ok in ((0, True), (500000, False)):
         path = str(tmp_path / f"old{value}.pt")
         torch.save({**ckpt, "config": {**ckpt["config"], "bc_half_life": value}}, path)

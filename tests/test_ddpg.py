@@ -8,6 +8,8 @@ import pytest
 import torch
 
 import cli
+import envs
+import errors
 import oe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -78,7 +80,7 @@ def test_acting_computes_the_torch_actor_on_its_current_parameters():
     through optimisation steps and checkpoint loads."""
     cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=2, batch_size=8).resolved()
     dims = {"o": 10, "g": 3, "u": 4, "T": 5}
-    agent, rng = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD), np.random.default_rng(0)
+    agent, rng = oe.Agent(cfg, dims, envs.SPARSE_MIN_REWARD), np.random.default_rng(0)
     o, g = rng.normal(size=(3, 10)).astype(np.float32) * 5, rng.normal(size=(3, 3)).astype(np.float32)
 
     def torch_actor():
@@ -98,7 +100,7 @@ def test_acting_computes_the_torch_actor_on_its_current_parameters():
         agent.update(batch)
     assert not np.allclose(agent.act(o, g, explore=False, rng=rng), before)
     check()
-    other = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
+    other = oe.Agent(cfg, dims, envs.SPARSE_MIN_REWARD)
     other.load_state_dict(agent.state_dict())
     np.testing.assert_allclose(other.act(o, g, explore=False, rng=rng), torch_actor(), atol=1e-6)
 
@@ -114,7 +116,7 @@ def test_actor_weight_decay_shrinks_only_the_actors_weights_and_zero_keeps_the_p
     for wd in (0.0, 0.5):
         cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=1, batch_size=8, lambda1=0.0,
                         actor_weight_decay=wd).resolved()
-        agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
+        agent = oe.Agent(cfg, dims, envs.SPARSE_MIN_REWARD)
         assert type(agent.actor_opt) is (torch.optim.AdamW if wd else torch.optim.Adam)
         assert type(agent.critic_opt) is torch.optim.Adam
         before = {k: v.clone() for k, v in agent.actor.state_dict().items()}
@@ -140,7 +142,7 @@ def test_target_noise_smooths_the_target_action_within_its_clip_and_zero_keeps_t
     actions = {}
     for sigma in (0.0, 0.2):
         cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=1, target_noise=sigma).resolved()
-        agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)
+        agent = oe.Agent(cfg, dims, envs.SPARSE_MIN_REWARD)
         agent.actor_targ, agent.critic_targ = Constant(), FirstComponent()
         torch.manual_seed(0)
         actions[sigma] = (agent.bellman_target(x2, r) - r) / cfg.gamma
@@ -156,8 +158,8 @@ def test_target_noise_smooths_the_target_action_within_its_clip_and_zero_keeps_t
 def test_the_achieved_goal_is_found_where_each_env_keeps_it_in_the_observation():
     for name, where in (("BitFlip", slice(0, 10)), ("FetchReach", slice(0, 3)), ("FetchPickAndPlace", slice(3, 6)),
                         ("FetchStack3", slice(3, 12))):
-        env = oe.make_env(oe.Config(env=name, demos="none"))
-        assert oe.achieved_goal_in_observation(env) == where
+        env = envs.make_env(oe.Config(env=name, demos="none"))
+        assert envs.achieved_goal_in_observation(env) == where
         obs, _ = env.reset(seed=1)
         for _ in range(5):                          # it stays there as the env moves
             obs, *_ = env.step(env.action_space.sample())
@@ -170,10 +172,10 @@ def test_goal_relative_inputs_add_g_minus_the_achieved_goal_and_acting_computes_
     dims, rng = {"o": 10, "g": 3, "u": 4, "T": 5}, np.random.default_rng(0)
     o, g = rng.normal(size=(6, 10)).astype(np.float32), rng.normal(size=(6, 3)).astype(np.float32)
     plain = oe.Agent(oe.Config(env="FetchReach", demos="none", hidden=16, layers=2).resolved(), dims,
-                     oe.SPARSE_MIN_REWARD, slice(3, 6))
+                     envs.SPARSE_MIN_REWARD, slice(3, 6))
     assert plain.inputs(o, g).shape == (6, 13)                                  # the flag off: the slice unused
     cfg = oe.Config(env="FetchReach", demos="none", hidden=16, layers=2, goal_relative=True).resolved()
-    agent = oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD, slice(3, 6))
+    agent = oe.Agent(cfg, dims, envs.SPARSE_MIN_REWARD, slice(3, 6))
     agent.update_normalizer({"o": rng.normal(size=(50, 10)) * 3, "g": rng.normal(size=(50, 3)) + 1.0})
     x = agent.inputs(o, g)
     assert x.shape == (6, 16) and agent.actor.net[0].in_features == agent.critic.net[0].in_features - 4 == 16
@@ -181,5 +183,5 @@ def test_goal_relative_inputs_add_g_minus_the_achieved_goal_and_acting_computes_
     torch.testing.assert_close(x[:, 13:], torch.as_tensor(g - o[:, 3:6]) / std)
     with torch.no_grad():
         np.testing.assert_allclose(agent.act(o, g, explore=False, rng=rng), agent.actor(x).numpy(), atol=1e-6)
-    with pytest.raises(oe.UsageError, match="achieved goal"):
-        oe.Agent(cfg, dims, oe.SPARSE_MIN_REWARD)                               # nowhere to read ag from
+    with pytest.raises(errors.UsageError, match="achieved goal"):
+        oe.Agent(cfg, dims, envs.SPARSE_MIN_REWARD)                               # nowhere to read ag from

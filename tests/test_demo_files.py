@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import demo_file
 import demos
+import envs
 import oe
 from npz_edits import rewrite
 
@@ -28,7 +29,7 @@ def pick_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def pick_dims():
-    return oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    return envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
 
 
 @pytest.fixture(scope="module")

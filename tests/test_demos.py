@@ -9,6 +9,9 @@ import torch
 import cli
 import demo_file
 import demos
+import envs
+import errors
+import runlog
 import oe
 from npz_edits import rewrite
 
@@ -24,11 +27,11 @@ def pick_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def pick_env():
-    return oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
+    return envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
 
 
 def dims_of(env):
-    return oe.env_dims(env)
+    return envs.env_dims(env)
 
 
 # -- the Q-filter and the BC loss ------------------------------------------------------------
@@ -63,7 +66,7 @@ def agent_pair(**kw):
     cfg = oe.Config(env="FetchPickAndPlace", demos="given.npz", hidden=32, layers=2, demo_rows=16,
                     batch_size=64, **kw).resolved()
     torch.manual_seed(0)
-    agent = oe.Agent(cfg, {"o": 5, "g": 3, "u": 2, "T": 10}, oe.SPARSE_MIN_REWARD)
+    agent = oe.Agent(cfg, {"o": 5, "g": 3, "u": 2, "T": 10}, envs.SPARSE_MIN_REWARD)
     return cfg, agent
 
 
@@ -127,7 +130,7 @@ def test_mixed_minibatch_takes_n_d_rows_from_the_demo_buffer(pick_file, pick_env
     agent_buf = oe.EpisodeBuffer(10, dims)
     agent_buf.store({"o": d.o * 0 + 7.0, "ag": d.ag, "g": d.g, "u": d.u})     # agent rows: o == 7
     cfg = oe.Config(env="FetchPickAndPlace", demos=pick_file).resolved()
-    b = oe.sample_minibatch(cfg, agent_buf, demo_buf, oe.goal_reward_fn(pick_env), np.random.default_rng(0))
+    b = oe.sample_minibatch(cfg, agent_buf, demo_buf, envs.goal_reward_fn(pick_env), np.random.default_rng(0))
     assert len(b["o"]) == cfg.batch_size == 1024 and b["is_demo"].sum() == cfg.demo_rows == 128
     assert (b["o"][~b["is_demo"]] == 7.0).all() and not (b["o"][b["is_demo"]] == 7.0).all(1).any()
 
@@ -138,7 +141,7 @@ def test_a_reset_to_a_demo_state_reproduces_that_demos_recorded_observation(pick
     d = demos.load(pick_file, PICK, dims_of(pick_env))
     pick_env.reset(seed=0)
     for episode, t in [(0, 0), (1, 17), (3, 49), (2, 50)]:
-        obs = oe.set_sim_state(pick_env, d.state_at(episode, t), goal=d.ag[episode, -1])
+        obs = demo_file.set_sim_state(pick_env, d.state_at(episode, t), goal=d.ag[episode, -1])
         np.testing.assert_allclose(obs["observation"], d.o[episode, t], atol=1e-5)
         np.testing.assert_allclose(obs["achieved_goal"], d.ag[episode, t], atol=1e-5)
         np.testing.assert_allclose(obs["desired_goal"], d.ag[episode, -1], atol=1e-6)
@@ -157,7 +160,7 @@ def test_reset_to_demo_state_samples_a_demo_and_uses_its_final_achieved_goal(pic
 def test_evaluation_never_starts_from_a_demo_state(pick_file, pick_env):
     cfg = oe.Config(env="FetchPickAndPlace", demos=pick_file, hidden=8, layers=1).resolved()
     dims = dims_of(pick_env)
-    agent = oe.Agent(cfg, dims, oe.min_reward(pick_env))
+    agent = oe.Agent(cfg, dims, envs.min_reward(pick_env))
     d = demos.load(pick_file, PICK, dims)
     _, stats = oe.rollout([pick_env], agent, dims, np.random.default_rng(0), explore=True, demos=d, reset_prob=1.0)
     assert stats["from_demo"].all()
@@ -193,10 +196,10 @@ def test_demo_files_keep_only_successes_and_record_how_they_were_made(pick_file)
 
 def test_a_demos_steps_to_success_are_where_the_env_first_reports_success(pick_file, pick_env):
     d = demos.load(pick_file, PICK, dims_of(pick_env))
-    first = demos.first_success_steps(d, oe.goal_reward_fn(pick_env))
+    first = demos.first_success_steps(d, envs.goal_reward_fn(pick_env))
     for e in range(len(d.u)):
         pick_env.reset()
-        oe.set_sim_state(pick_env, d.state_at(e, 0), goal=d.g[e, 0])
+        demo_file.set_sim_state(pick_env, d.state_at(e, 0), goal=d.g[e, 0])
         reported = [pick_env.step(u)[4]["is_success"] for u in d.u[e]]
         assert first[e] == np.argmax(reported) + 1
 
@@ -209,11 +212,11 @@ def test_describe_prints_a_demo_files_success_and_steps_to_success(pick_file, ca
 def test_a_policys_steps_to_success_come_from_the_envs_own_success_flag(pick_env):
     cfg = oe.Config(env="FetchPickAndPlace", demos="none", hidden=8, layers=1).resolved()
     dims = dims_of(pick_env)
-    agent = oe.Agent(cfg, dims, oe.min_reward(pick_env))
+    agent = oe.Agent(cfg, dims, envs.min_reward(pick_env))
     episodes = cli.play_test_episodes([pick_env], agent, dims, 3, np.random.default_rng(0))
     met = ~np.isnan(episodes["first_success"])
     assert (episodes["success"][~met] == 0).all()      # never met: cannot have succeeded at the end
-    summary = oe.summarise_episodes(np.array([1.0, 0.0, 1.0]), np.array([12.0, np.nan, 20.0]))
+    summary = runlog.summarise_episodes(np.array([1.0, 0.0, 1.0]), np.array([12.0, np.nan, 20.0]))
     assert summary == {"episodes": 3, "success": 2 / 3, "median_steps_to_success": 16.0}
 
 
@@ -258,7 +261,7 @@ def test_openai_baselines_demo_files_are_imported_but_refuse_resets(pick_file, p
     np.testing.assert_array_equal(imported.u, d.u)
     assert imported.success.all() and imported.states is None
     cfg = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E)
-    with pytest.raises(oe.UsageError, match="no simulator states.*--no-resets"):
+    with pytest.raises(errors.UsageError, match="no simulator states.*--no-resets"):
         oe.demos_for_run(cfg, dims_of(pick_env))
     cfg_no_resets = oe.Config(env="FetchPickAndPlace", demos=path, n_demos=E, resets=False)
     assert len(oe.demos_for_run(cfg_no_resets, dims_of(pick_env)).u) == E

@@ -13,6 +13,8 @@ import cli
 import demo_file
 import demos
 import diagnose
+import envs
+import runlog
 import oe
 
 TINY = ["--env", "FetchPickAndPlace", "--cycles", "1", "--optim-steps", "2", "--batch-size", "32", "--hidden",
@@ -175,14 +177,14 @@ def test_the_held_out_imitation_error_is_l_bc_per_row_on_the_demos_past_the_trai
     demos.save(five, *demos.record("FetchPickAndPlace-v4", 5, seed=5))
     run = diagnose.restore(runs["oe"])
     agent, T = run.agent, run.dims["T"]
-    d = heldout.heldout_demos(five, oe.env_id("FetchPickAndPlace"), run.dims, 3)
+    d = heldout.heldout_demos(five, envs.env_id("FetchPickAndPlace"), run.dims, 3)
     o, g, u = d.o[:, :-1].reshape(2 * T, -1), d.g.reshape(2 * T, -1), d.u.reshape(2 * T, -1)
     with torch.no_grad():
         l_bc = oe.bc_loss(agent.actor(agent.inputs(o, g)), torch.as_tensor(u), torch.ones(2 * T, dtype=torch.bool))
     assert heldout.action_errors(agent, d).sum() * 2 == pytest.approx(l_bc.item(), rel=1e-4)   # (T,): mean of 2
     assert cli.cli(heldout.main, [runs["oe"], "--heldout", five, "--skip", "5"]) == 2
     assert heldout.main([runs["oe"], "--heldout", five, "--skip", "3"]) == 0
-    other_env = oe.load_checkpoint(runs["oe"])
+    other_env = runlog.load_checkpoint(runs["oe"])
     other_env["env_id"] = "FetchPush-v4"                  # the held-out demos are the first checkpoint's env's
     torch.save(other_env, tmp_path / "push.pt")
     assert cli.cli(heldout.main, [runs["oe"], str(tmp_path / "push.pt"), "--heldout", five, "--skip", "3"]) == 2
@@ -197,7 +199,7 @@ def test_the_held_out_error_remakes_a_runs_cached_scripted_demos_where_the_check
     heldout = results_script("stack_search", "heldout_bc")
     five = str(tmp_path / "five.npz")
     demos.save(five, *demos.record("FetchPickAndPlace-v4", 5, seed=5))
-    auto = oe.load_checkpoint(runs["oe"])
+    auto = runlog.load_checkpoint(runs["oe"])
     auto["config"].update(demos="auto", n_demos=3)
     torch.save(auto, tmp_path / "auto.pt")
     monkeypatch.chdir(tmp_path)                           # no demos/ cache here
@@ -289,7 +291,7 @@ def test_the_successes_file_keeps_a_demo_files_successful_episodes_and_overwrite
     assert 0 < wins < 4, "the seed gives a mix of successes and failures"
     assert successes.main([source, out]) == 0
     run = oe.Run(oe.Config(env="FetchPickAndPlace", demos="none"))
-    loaded = demo_file.load(out, oe.env_id("FetchPickAndPlace"), run.dims)
+    loaded = demo_file.load(out, envs.env_id("FetchPickAndPlace"), run.dims)
     assert loaded.success.all() and len(loaded.u) == wins and np.array_equal(loaded.u, kept_rows)
     assert loaded.meta["seed"] == 5 and "successful episodes" in loaded.meta["subset_of"]
     before = os.path.getmtime(out)

@@ -5,6 +5,7 @@ import copy
 import numpy as np
 import torch
 
+import runlog
 import oe
 
 
@@ -64,6 +65,6 @@ def test_a_dqn_run_trains_checkpoints_and_resumes(tmp_path):
     cfg = oe.Config(env="BitFlip", n_bits=5, demos="none", hidden=16, layers=1, cycles=2, optim_steps=2,
                     test_episodes=2, progress=False, epochs=2, run_dir=str(tmp_path / "r"))
     run = oe.train(cfg)
-    ckpt = oe.load_checkpoint(cfg.run_dir)
+    ckpt = runlog.load_checkpoint(cfg.run_dir)
     assert set(ckpt["agent"]) == {"q", "q_targ", "q_opt", "o_norm", "g_norm"}
     assert run.history[-1]["epoch"] == 2 and np.isnan(run.history[-1]["actor_loss"])

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import exercises
-import oe
+import demo_file
 
 
 @pytest.mark.parametrize("name", sorted(exercises.EXERCISES))
@@ -26,7 +26,7 @@ WRONG = {
 
 def wrong_demo_reset(env, demos, rng):
     d, i = int(rng.integers(len(demos.u))), int(rng.integers(demos.u.shape[1]))
-    return oe.set_sim_state(env, demos.state_at(d, i), goal=demos.g[d, 0])   # the original goal
+    return demo_file.set_sim_state(env, demos.state_at(d, i), goal=demos.g[d, 0])   # the original goal
 
 
 @pytest.mark.parametrize("name", sorted(WRONG))

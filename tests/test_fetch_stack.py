@@ -7,6 +7,8 @@ from gymnasium.utils.env_checker import check_env
 import cli
 import demos
 import fetch_stack
+import demo_file
+import envs
 import oe
 
 
@@ -29,17 +31,17 @@ def test_observation_generalises_pick_and_place_and_the_horizon_grows_with_n(n):
 
 
 def test_with_one_block_the_observation_equals_fetch_pick_and_place():
-    pick = oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
+    pick = envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))
     stack = make(1)
     pick.reset(seed=0)
     stack.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(15):                      # drive the PickAndPlace robot about, then copy its state
         pick.step(rng.uniform(-1, 1, 4).astype(np.float32))
-    state = oe.get_sim_state(pick)
+    state = demo_file.get_sim_state(pick)
     goal = pick.unwrapped.goal
-    a = oe.set_sim_state(pick, state, goal)
-    b = oe.set_sim_state(stack, state, goal)
+    a = demo_file.set_sim_state(pick, state, goal)
+    b = demo_file.set_sim_state(stack, state, goal)
     np.testing.assert_allclose(b["observation"], a["observation"], atol=1e-9)
     np.testing.assert_allclose(b["achieved_goal"], a["achieved_goal"], atol=1e-12)
 
@@ -115,7 +117,7 @@ def test_a_reset_to_a_recorded_state_reproduces_the_recorded_observation():
     env.reset(seed=0)
     for e, t in [(0, 0), (0, 40), (1, 99), (1, 100)]:
         state = {k: arrays[k][e, t] for k in demos.STATE_KEYS}
-        obs = oe.set_sim_state(env, state, arrays["desired_goal"][e, 0])
+        obs = demo_file.set_sim_state(env, state, arrays["desired_goal"][e, 0])
         np.testing.assert_allclose(obs["observation"], arrays["obs"][e, t], atol=1e-5)
 
 
@@ -126,9 +128,9 @@ def test_the_stacking_demonstrator_builds_at_least_95_percent_of_towers(n):
 
 
 def test_oe_knows_fetch_stack_by_short_names():
-    assert oe.env_id("FetchStack") == "FetchStack2-v0"
-    assert oe.env_id("FetchStack5") == "FetchStack5-v0"
-    env = oe.make_env(oe.Config(env="FetchStack3", reward="step", demos="none"))
+    assert envs.env_id("FetchStack") == "FetchStack2-v0"
+    assert envs.env_id("FetchStack5") == "FetchStack5-v0"
+    env = envs.make_env(oe.Config(env="FetchStack3", reward="step", demos="none"))
     assert env.unwrapped.n_blocks == 3 and env.unwrapped.reward_type == "step"
 
 
@@ -137,10 +139,10 @@ def test_the_critic_clips_its_targets_at_the_lowest_return_of_the_reward(reward_
     # the step reward gives down to -N per step, so returns reach -N/(1-gamma): clipping them at the
     # sparse reward's -1/(1-gamma) would give "no block placed" and "one placed" the same value
     cfg = oe.Config(env="FetchStack3", reward=reward_type, demos="none").resolved()
-    env = oe.make_env(cfg)
+    env = envs.make_env(cfg)
     r = env.unwrapped.compute_reward(np.zeros(9), np.ones(9), None)
-    assert r == oe.min_reward(env) == r_min
-    agent = oe.Agent(cfg, oe.env_dims(env), oe.min_reward(env))
+    assert r == envs.min_reward(env) == r_min
+    agent = oe.Agent(cfg, envs.env_dims(env), envs.min_reward(env))
     assert agent.clip_return == pytest.approx(-r_min / (1 - cfg.gamma))
 
 

@@ -12,6 +12,8 @@ import torch
 import cli
 import demo_file
 import demos
+import envs
+import errors
 import oe
 
 PICK = "FetchPickAndPlace-v4"
@@ -36,7 +38,7 @@ def tiny(demos_source, **changes):
 
 
 def test_a_minari_copy_holds_exactly_the_demo_files_arrays_states_and_meta(pick_file):
-    dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    dims = envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
     assert demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"]) == 0
     npz, mini = demo_file.load(pick_file, PICK, dims), demo_file.load("minari:oe/pick-v0", PICK, dims)
     for key in ("o", "ag", "g", "u", "success"):
@@ -52,7 +54,7 @@ def test_the_minari_dataset_is_an_ordinary_one_with_rewards_and_per_step_success
     demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"])
     dataset = minari.load_dataset("oe/pick-v0")
     episode = next(dataset.iterate_episodes())
-    T = demo_file.load(pick_file, PICK, oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace",
+    T = demo_file.load(pick_file, PICK, envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace",
                                                                            demos="none")))).u.shape[1]
     assert dataset.total_episodes == 3 and len(episode) == T
     assert episode.truncations[-1] and not episode.terminations.any()
@@ -75,12 +77,12 @@ def test_training_from_the_minari_copy_sees_the_same_minibatches_as_from_the_npz
 
 
 def test_a_dataset_without_simulator_states_trains_with_no_resets_and_is_refused_with_resets(pick_file):
-    dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    dims = envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
     d = demo_file.load(pick_file, PICK, dims)
     stateless = demo_file.Demos(d.o, d.ag, d.g, d.u, d.success, None, d.meta)
     demos.to_minari("oe/stateless-v0", PICK, stateless)
     oe.Run(tiny("minari:oe/stateless-v0", resets=False)).train_epoch()
-    with pytest.raises(oe.UsageError, match="no simulator states.*--no-resets"):
+    with pytest.raises(errors.UsageError, match="no simulator states.*--no-resets"):
         oe.Run(tiny("minari:oe/stateless-v0"))
 
 
@@ -103,19 +105,19 @@ def test_a_dataset_that_would_construct_its_env_to_be_read_is_refused(pick_file)
     del meta["observation_space"]           # Minari would gym.make the spec's entry point to recover it
     with open(meta_path, "w") as f:
         json.dump(meta, f)
-    dims = oe.env_dims(oe.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    dims = envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
     with pytest.raises(demo_file.DemoFileError, match="does not record its observation and action spaces"):
         demo_file.load("minari:oe/pick-v0", PICK, dims)
 
 
 @pytest.mark.parametrize("env", ["FetchStack2", "FetchStack3"])
 def test_a_stacking_minari_dataset_round_trips_and_trains(env, tmp_path):
-    gid = oe.env_id(env)
+    gid = envs.env_id(env)
     path = str(tmp_path / "stack.npz")
     demos.save(path, *demos.record(gid, 2, seed=5))
     name = f"oe/{env.lower()}-v0"
     assert demos.main(["--env", env, "--from", path, "--to-minari", name]) == 0
-    dims = oe.env_dims(oe.make_env(oe.Config(env=env, demos="none")))
+    dims = envs.env_dims(envs.make_env(oe.Config(env=env, demos="none")))
     npz, mini = demo_file.load(path, gid, dims), demo_file.load("minari:" + name, gid, dims)
     for key in ("o", "ag", "g", "u", "success"):
         np.testing.assert_array_equal(getattr(mini, key), getattr(npz, key))

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 import cli
-import oe
+import runlog
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--env", "BitFlip", "--no-discrete-bitflip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3",
@@ -26,10 +26,10 @@ def trained(tmp_path_factory):
 
 def test_a_policy_file_holds_the_acting_networks_and_normalisers_alone(trained):
     run_dir, policy = trained
-    saved = oe.load_checkpoint(policy)
+    saved = runlog.load_checkpoint(policy)
     assert saved["kind"] == "policy" and set(saved["agent"]) == {"actor", "actor_targ", "o_norm", "g_norm"}
-    assert saved["config"] == oe.load_checkpoint(run_dir)["config"]
-    assert os.path.getsize(policy) < os.path.getsize(os.path.join(run_dir, oe.CHECKPOINT)) / 2
+    assert saved["config"] == runlog.load_checkpoint(run_dir)["config"]
+    assert os.path.getsize(policy) < os.path.getsize(os.path.join(run_dir, runlog.CHECKPOINT)) / 2
 
 
 @pytest.mark.parametrize("target_policy", [False, True])
@@ -44,7 +44,7 @@ def test_a_dqn_policy_keeps_its_q_networks(tmp_path):
     argv = [a for a in TINY if a != "--no-discrete-bitflip"]
     assert cli.main(argv + ["--run-dir", run_dir]) == 0
     assert cli.main(["--export-policy", run_dir, str(tmp_path / "p.pt")]) == 0
-    assert set(oe.load_checkpoint(str(tmp_path / "p.pt"))["agent"]) == {"q", "q_targ", "o_norm", "g_norm"}
+    assert set(runlog.load_checkpoint(str(tmp_path / "p.pt"))["agent"]) == {"q", "q_targ", "o_norm", "g_norm"}
 
 
 def one_line_error(*args):
@@ -65,7 +65,7 @@ def test_a_policy_file_is_never_overwritten_resumed_or_diagnosed(trained):
 
 def test_a_checkpoint_without_the_networks_that_act_is_refused_not_played_fresh(trained, tmp_path):
     run_dir, _ = trained
-    ckpt = oe.load_checkpoint(run_dir)
+    ckpt = runlog.load_checkpoint(run_dir)
     for kept in ({}, {"actor": ckpt["agent"]["actor"]}):
         path = str(tmp_path / f"partial{len(kept)}.pt")
         torch.save({**ckpt, "agent": kept}, path)

@@ -10,6 +10,8 @@ import pytest
 import torch
 
 import cli
+import envs
+import runlog
 import oe
 
 DIMS = {"o": 25, "g": 3, "u": 4, "T": 50}
@@ -27,7 +29,7 @@ def agents(b, **kw):
     cfg = oe.Config(env="FetchPickAndPlace", demos="given.npz", batch_size=len(b["o"]), demo_rows=int(b["is_demo"].sum()),
                     precision="fp32", **kw).resolved()
     torch.manual_seed(0)
-    a32 = oe.Agent(cfg, DIMS, oe.SPARSE_MIN_REWARD)
+    a32 = oe.Agent(cfg, DIMS, envs.SPARSE_MIN_REWARD)
     a32.update_normalizer(b)
     a16 = copy.deepcopy(a32)
     a16.cfg = dataclasses.replace(cfg, precision="bf16")
@@ -133,10 +135,10 @@ def test_a_checkpoint_saved_by_one_configuration_loads_into_another(tmp_path, ca
     """Saved in bf16 on one device, played and resumed under another: the weights are the same numbers."""
     d = str(tmp_path / "run")
     cli.main(TINY + ["--epochs", "1", "--precision", "bf16", "--device", "cpu", "--run-dir", d])
-    saved = oe.load_checkpoint(d)
+    saved = runlog.load_checkpoint(d)
     assert saved["config"]["precision"] == "bf16"
     assert cli.main(["--resume", d, "--epochs", "2", "--device", "auto"]) == 0
-    assert oe.load_checkpoint(d)["epoch"] == 2
+    assert runlog.load_checkpoint(d)["epoch"] == 2
     assert cli.main(["--play", d, "--device", "cpu"]) == 0
     assert "test success" in capsys.readouterr().out
     cfg = dataclasses.replace(oe.Config(**saved["config"]), precision="fp32", device="auto", demos="none")
@@ -151,7 +153,7 @@ def test_auto_precision_is_decided_when_a_run_starts_and_a_resume_on_another_cpu
     d = str(tmp_path / "run")
     monkeypatch.setattr(oe, "native_bf16_matmuls", lambda: True)
     assert cli.main(TINY + ["--epochs", "1", "--precision", "auto", "--run-dir", d]) == 0
-    saved = oe.load_checkpoint(d)
+    saved = runlog.load_checkpoint(d)
     with open(os.path.join(d, "config.json")) as f:
         assert saved["config"]["precision"] == json.load(f)["precision"] == "bf16"
     monkeypatch.setattr(oe, "native_bf16_matmuls", lambda: False)     # the machine it resumes on has none

@@ -72,3 +72,18 @@ def test_python_oe_py_runs_the_file_once():
     assert out.returncode == 0
     imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if "|" in line]
     assert "cli" in imported and "oe" not in imported
+
+
+def test_oe_py_reads_like_the_paper_short_functions_and_every_beyond_the_paper_setting_in_one_block():
+    import dataclasses
+    import oe
+    tree = ast.parse(open(os.path.join(ROOT, "oe.py")).read())
+    lengths = {n.name: n.end_lineno - n.lineno + 1 for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert max(lengths.values()) <= 35, {k: v for k, v in lengths.items() if v > 35}
+    update = next(n for n in ast.walk(tree) if isinstance(n, ast.ClassDef) and n.name == "Agent").body
+    assert next(f for f in update if getattr(f, "name", "") == "update").end_lineno - \
+        next(f for f in update if getattr(f, "name", "") == "update").lineno + 1 <= 30
+    beyond = [f.metadata.get("beyond", False) for f in dataclasses.fields(oe.Config)]
+    assert beyond.index(True) + beyond.count(True) == len(beyond), "the beyond-the-paper fields end Config"
+    assert all(f.metadata["help"].startswith("beyond the paper: ") == f.metadata.get("beyond", False)
+               for f in dataclasses.fields(oe.Config))

@@ -43,8 +43,9 @@ def test_a_demonstrator_gif_of_two_episodes_unless_told_shows_success_as_a_green
 
 
 def oe_horizon(name: str) -> int:
+    import envs
     import oe
-    return oe.env_dims(oe.make_env(oe.Config(env=name, demos="none")))["T"]
+    return envs.env_dims(envs.make_env(oe.Config(env=name, demos="none")))["T"]
 
 
 def test_a_video_of_a_stacking_policy_renders_offscreen_with_mujoco_gl_unset(tmp_path):

@@ -16,6 +16,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 import cli  # noqa: E402
+import errors  # noqa: E402
 import oe  # noqa: E402
 
 TEST_SEED = 999          # the plays' env seeds (`oe.py --play CKPT --seed 999`), none a run trained on
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
             with np.load(args.demos) as d:
                 rows[f"the demos ({args.demos})"] = endings(d["obs"][:, :, GRIP_POS], d["actions"], d["success"])
         except (OSError, KeyError, ValueError) as e:
-            raise oe.UsageError(f"--demos {args.demos}: not a demo file ({e}); '' for none") from None
+            raise errors.UsageError(f"--demos {args.demos}: not a demo file ({e}); '' for none") from None
     for path in args.checkpoints:
         name = f"{path}{' (target policy)' if args.target_policy else ''}"
         rows[name] = play_endings(path, args.test_episodes, args.target_policy)

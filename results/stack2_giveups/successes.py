@@ -13,6 +13,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 import cli  # noqa: E402
 import demo_file  # noqa: E402
+import errors  # noqa: E402
 import oe  # noqa: E402
 
 
@@ -23,16 +24,16 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     source, out = args.source, args.out
     if os.path.exists(out):
-        raise oe.UsageError(f"{out} exists; not overwritten")
+        raise errors.UsageError(f"{out} exists; not overwritten")
     try:
         with np.load(source) as d:
             meta = json.loads(str(d["meta"]))
             keep = d["success"].astype(bool)
             arrays = {k: d[k][keep] for k in d.files if k != "meta"}
     except (OSError, KeyError, ValueError) as e:
-        raise oe.UsageError(f"{source} is not a demo file: {e}") from None
+        raise errors.UsageError(f"{source} is not a demo file: {e}") from None
     if not keep.any():
-        raise oe.UsageError(f"{source} has no successful episode")
+        raise errors.UsageError(f"{source} has no successful episode")
     meta.update(attempts=int(keep.sum()), demonstrator_success_rate=1.0,
                 subset_of=f"{os.path.basename(source)}: its {int(keep.sum())} successful episodes of {len(keep)}")
     demo_file.save(out, arrays, meta)

@@ -17,6 +17,8 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 import cli  # noqa: E402
 import demos  # noqa: E402
+import errors  # noqa: E402
+import runlog  # noqa: E402
 import oe  # noqa: E402
 
 THIRDS = 3
@@ -34,7 +36,7 @@ def heldout_demos(path: str, gid: str, dims: dict, skip: int):
     """The demos of the file at path past its first `skip` episodes (those a run trained on), or one line why not."""
     d = demos.load(path, gid, dims)
     if len(d.u) <= skip:
-        raise oe.UsageError(f"{path} has {len(d.u)} episodes: none held out past the first {skip}")
+        raise errors.UsageError(f"{path} has {len(d.u)} episodes: none held out past the first {skip}")
     return d.subset(slice(skip, None))
 
 
@@ -46,7 +48,7 @@ def main(argv=None):
     p.add_argument("--heldout", help="instead, the held-out demos are this file's episodes past its first --skip")
     p.add_argument("--skip", type=int, default=0)
     args = p.parse_args(argv)
-    first = oe.load_checkpoint(args.checkpoints[0])
+    first = runlog.load_checkpoint(args.checkpoints[0])
     gid = first["env_id"]
     heldout_path = args.heldout or f"demos/{gid}-{args.episodes}-seed{args.heldout_seed}-heldout.npz"
     if not os.path.exists(heldout_path) and not args.heldout:
@@ -56,9 +58,9 @@ def main(argv=None):
     print("|---|---|---:|---:|---:|")
     heldout = heldout_demos(heldout_path, gid, first["dims"], args.skip)
     for path in args.checkpoints:
-        ckpt = oe.load_checkpoint(path)
+        ckpt = runlog.load_checkpoint(path)
         if ckpt["env_id"] != gid:
-            raise oe.UsageError(f"{path} is a {ckpt['env_id']} checkpoint; the held-out demos are {gid}'s "
+            raise errors.UsageError(f"{path} is a {ckpt['env_id']} checkpoint; the held-out demos are {gid}'s "
                                 f"(the first checkpoint's): give checkpoints of one env")
         cfg = dataclasses.replace(oe.Config(**ckpt["config"]), demos="none")
         own_cfg = dataclasses.replace(cfg, demos=ckpt["config"]["demos"])
