@@ -114,7 +114,7 @@ def load(path: str, gid: str, dims: dict, episodes: int | None = None, state_sha
     (`minari:NAME`); every problem is a one-line DemoFileError. With `episodes`, only the first that
     many are read, after the shapes the file declares are checked against the env: memory stays that
     of the episodes used, whatever the file says it holds. `state_shapes` (STATE_KEYS -> the env's
-    shape of each, from oe.sim_state_shapes) makes the simulator states fit the env too."""
+    shape of each, from demo_file.sim_state_shapes) makes the simulator states fit the env too."""
     if path.startswith(MINARI_PREFIX):
         try:
             data = read_minari(path[len(MINARI_PREFIX):], episodes)

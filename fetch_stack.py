@@ -84,7 +84,7 @@ class FetchStackEnv(gym.Env):
         if reward_type not in ("sparse", "step"):
             raise ValueError(f"reward_type must be sparse or step, got {reward_type!r}")
         self.n_blocks, self.reward_type, self.render_mode = n_blocks, reward_type, render_mode
-        # the most negative reward of one step; a learner bounds its returns by it (oe.min_reward)
+        # the most negative reward of one step; a learner bounds its returns by it (envs.min_reward)
         self.min_reward = -1.0 if reward_type == "sparse" else -float(n_blocks)
         self.distance_threshold = DISTANCE_THRESHOLD
         self.n_substeps = N_SUBSTEPS
