@@ -40,6 +40,7 @@ import envs
 import errors
 import hardware
 import oe
+import recipes
 import plot_results
 
 
@@ -343,7 +344,28 @@ def table(cfg: oe.Config, rows, floor) -> str:
     return "\n".join(lines)
 
 
+def acting_paths(cfg, seconds: float) -> str:
+    """Agent.act's numpy layers against the same actor in torch, per call for cfg.num_envs envs, and acting's
+    share of one training epoch at cfg's settings (its epoch's env steps over its measured steps/s)."""
+    run = oe.Run(dataclasses.replace(cfg, demos="none"))
+    agent, rng = run.agent, np.random.default_rng(0)
+    o = rng.standard_normal((cfg.num_envs, run.dims["o"])).astype(np.float32)
+    g = rng.standard_normal((cfg.num_envs, run.dims["g"])).astype(np.float32)
+
+    @torch.no_grad()
+    def torch_act():
+        return torch.tanh(oe.mlp_forward(agent.actor.net, agent.inputs(o, g))).numpy()
+    per_call = {name: rate(f, 100, seconds) for name, f in (("numpy", lambda: agent.act(o, g, False, rng)),
+                                                       ("torch", torch_act))}
+    calls_per_epoch = cfg.cycles * run.dims["T"] + cfg.test_episodes * run.dims["T"] / cfg.num_envs
+    lines = [f"acting, {envs.env_id(cfg.env)}, {cfg.num_envs} envs a call, 1 torch thread", "",
+             "| path | calls/s | us a call | acting per epoch |", "|---|---:|---:|---:|"]
+    lines += [f"| {name} | {r:,.0f} | {1e6 / r:.0f} | {calls_per_epoch / r:.1f} s |" for name, r in per_call.items()]
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
+    argv = recipes.expand(list(sys.argv[1:] if argv is None else argv))[1]
     p = cli.build_parser()
     p.description = __doc__.split("\n")[0]
     p.add_argument("--seconds", type=float, default=3.0, help="time per measurement")
@@ -356,9 +378,14 @@ def main(argv=None) -> int:
     p.add_argument("--speed", action="store_true", help="instead, the precision table: one optimisation step "
                    "per precision beside the plain fp32 update, and training env steps/s of FetchPickAndPlace "
                    "and FetchStack2 in each precision, 1 process and 2 workers")
+    p.add_argument("--acting", action="store_true", help="instead, Agent.act's numpy layers against the same "
+                   "actor in torch, per call and per epoch at the other flags' settings (e.g. --recipe stack2)")
     args = p.parse_args(argv)
     t0 = time.time()
-    if args.speed:
+    if args.acting:
+        given = {f.name: getattr(args, f.name) for f in dataclasses.fields(oe.Config) if hasattr(args, f.name)}
+        text = acting_paths(cli.config_from_args({**given, "run_dir": "/tmp/oe-benchmark"}), args.seconds)
+    elif args.speed:
         text = speed_table(args.seconds, 2, args.scaling_epochs, getattr(args, "cycles", 10),
                            getattr(args, "torch_threads", 1))
     elif args.workers:

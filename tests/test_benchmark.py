@@ -41,3 +41,9 @@ def test_the_speed_table_gives_each_precision_beside_the_plain_fp32_update_and_t
     for row in ("| 256 |", "| 1024 |", "plain fp32 eager", "oe.py bf16 / plain fp32", "| FetchReach | fp32 |",
                 "| FetchReach | bf16 |", "2 workers / 1", "native bf16 matmuls"):
         assert row in table, row
+
+
+def test_the_acting_row_times_the_numpy_layers_beside_the_same_actor_in_torch(capsys):
+    assert benchmark.main(["--acting", "--recipe", "pick-and-place", "--seconds", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "| numpy |" in out and "| torch |" in out and "acting per epoch" in out
