@@ -219,6 +219,49 @@ def check_device(device: str):
         raise UsageError("torchrun workers average gradients with gloo on the CPU; run them with --device cpu")
 
 
+FIELD_TYPES = {"int": (int,), "float": (int, float), "str": (str,), "bool": (bool,), "int | None": (int, type(None)),
+               "float | None": (int, float, type(None))}
+CHOICES = {"reward": ("sparse", "step"), "precision": ("fp32", "bf16", "auto"), "device": ("cpu", "cuda", "auto"),
+           "her_strategy": ("final", "future")}
+
+
+def check_config_types(config: dict):
+    """Every value of a stored config of the type its Config field declares (a bool is no number here)."""
+    for f in dataclasses.fields(Config):
+        if f.name in config:
+            v = config[f.name]
+            if not isinstance(v, FIELD_TYPES[f.type]) or isinstance(v, bool) and f.type != "bool":
+                raise UsageError(f"its config's {f.name} is {v!r}, not of type {f.type}")
+
+
+def check_choices(cfg: Config):
+    """The settings that name one of a few choices name one of them."""
+    for name, choices in CHOICES.items():
+        if getattr(cfg, name) not in choices:
+            raise UsageError(f"its config's {name} is {getattr(cfg, name)!r}, not one of {', '.join(choices)}")
+    if cfg.uses_demos and cfg.demo_rows >= cfg.resolved().batch_size:
+        raise UsageError(f"its config's demo_rows ({cfg.demo_rows}) is not below its batch size")
+
+
+def check_normalisers(ckpt: dict):
+    """The normalisers' statistics (where the checkpoint has them) of the sizes of its o and g."""
+    for name, size in zip(NORMALISERS, (ckpt["dims"]["o"], ckpt["dims"]["g"])):
+        norm = ckpt["agent"].get(name, {})
+        if name in ckpt["agent"] and not (isinstance(norm, dict) and isinstance(norm.get("count"), int) and all(
+                isinstance(norm.get(k), torch.Tensor) and tuple(norm[k].shape) == (size,) for k in ("sum", "sumsq"))):
+            raise UsageError(f"its {name} is not the statistics of {size} inputs")
+
+
+def check_counters(ckpt: dict):
+    """Its counters non-negative integers and its history one row (a dict) per epoch."""
+    for key in ("epoch", "env_steps", "optim_steps"):
+        if not isinstance(ckpt[key], int) or isinstance(ckpt[key], bool) or ckpt[key] < 0:
+            raise UsageError(f"its {key} is {ckpt[key]!r}, not a count")
+    history = ckpt["history"]
+    if not isinstance(history, list) or len(history) != ckpt["epoch"] or not all(isinstance(r, dict) for r in history):
+        raise UsageError(f"its history is not one row per epoch ({ckpt['epoch']})")
+
+
 def checkpoint_for(path: str, given: dict) -> dict:
     """The checkpoint at path (a file or a run dir), refused if --env names another env or if its
     config is not one this oe.py can run."""
@@ -232,8 +275,12 @@ def checkpoint_for(path: str, given: dict) -> dict:
     if unknown:
         raise UsageError(f"checkpoint {path} has config keys this oe.py does not know: {', '.join(map(repr, unknown))}")
     try:
+        check_config_types(ckpt["config"])
         check_ranges(ckpt["config"])
         env_id(ckpt["config"].get("env", ""))
+        check_choices(Config(**ckpt["config"]))
+        check_counters(ckpt)
+        check_normalisers(ckpt)
     except UsageError as e:
         raise UsageError(f"checkpoint {path} is malformed: {e}") from None
     if "env" in given and env_id(given["env"]) != ckpt["env_id"]:
@@ -422,6 +469,11 @@ def main(argv=None) -> int:
         if is_policy(ckpt):
             raise UsageError(f"{args.resume} is a policy file: it plays (--play), but holds no replay buffer, "
                              "critic or optimiser to resume training from")
+        agent_class = DQNAgent if "n_actions" in ckpt["dims"] else Agent      # as make_agent chooses
+        missing = [k for k in agent_class.NETWORKS + agent_class.OPTIMISERS + NORMALISERS if k not in ckpt["agent"]]
+        if missing or not (ckpt.get("workers") or "buffer" in ckpt):
+            raise UsageError(f"checkpoint {args.resume} lacks {', '.join(missing) or 'its replay buffers (workers)'}: "
+                             "not a whole run to continue")
         saved = ckpt["config"]
         defaults = {f.name: f.default for f in dataclasses.fields(Config)}   # a field newer than the checkpoint
         for k, v in given.items():

@@ -92,6 +92,9 @@ def load_run_state(run, d: dict):
 def restore_run_state(run, d: dict):
     if d["dims"] != run.dims:
         raise UsageError(f"checkpoint dimensions {d['dims']} do not match env {run.cfg.env}: {run.dims}")
+    missing = [k for k in run.agent.NETWORKS + run.agent.OPTIMISERS + NORMALISERS if k not in d["agent"]]
+    if missing:     # a run may not go on with freshly initialised parts in the checkpoint's name
+        raise UsageError(f"the checkpoint's agent lacks {', '.join(missing)}: not a whole run to continue")
     # checkpoints of single-process runs before per-worker state kept it at the top level
     workers = d.get("workers") or [{k: d[k] for k in ("buffer", "rng", "torch_rng", "env_rngs")}]
     if len(workers) != run.world:

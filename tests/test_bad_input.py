@@ -391,3 +391,54 @@ def test_a_demonstrator_that_almost_never_succeeds_is_stopped_in_one_line_not_le
     message = cli_error(capsys, demos.main, ["--env", "FetchPickAndPlace", "--episodes", "1", "--slowdown", "50",
                                              "--out", "never-written.npz"])
     assert "succeeded in 0 of 2 attempts" in message and not os.path.exists("never-written.npz")
+
+
+# -- checkpoints that load but are wrong: one schema check before anything uses them -------------------
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    run_dir = str(tmp_path_factory.mktemp("ckpt") / "run")
+    assert cli.main(["--env", "BitFlip", "--no-discrete-bitflip", "--n-bits", "4", "--cycles", "2", "--optim-steps", "3",
+                     "--hidden", "16", "--layers", "1", "--test-episodes", "2", "--no-progress", "--epochs", "1",
+                     "--run-dir", run_dir]) == 0
+    return runlog.load_checkpoint(run_dir)
+
+
+def crafted(ck: dict) -> dict:
+    import torch
+    cfg, agent = ck["config"], ck["agent"]
+    return {
+        "a normaliser of the wrong shape": {**ck, "agent": {**agent, "o_norm": {**agent["o_norm"],
+                                                                               "sum": torch.zeros(3, dtype=torch.float64)}}},
+        "an unknown HER strategy": {**ck, "config": {**cfg, "her_strategy": "bogus"}},
+        "hidden as a string": {**ck, "config": {**cfg, "hidden": "16"}},
+        "the learning rate as a string": {**ck, "config": {**cfg, "lr_actor": "1e-3"}},
+        "the history as a dict": {**ck, "history": {}},
+        "env steps as a string": {**ck, "env_steps": "10"},
+        "a device there is none of": {**ck, "config": {**cfg, "device": "tpu"}},
+        "demo rows beyond the batch": {**ck, "config": {**cfg, "demos": "x.npz", "demo_rows": 5000}},
+    }
+
+
+@pytest.mark.parametrize("case", list(crafted({"config": {}, "agent": {"o_norm": {}}})))
+@pytest.mark.parametrize("mode", ["--play", "--resume", "diagnose"])
+def test_a_checkpoint_that_loads_but_is_wrong_is_one_line_in_every_mode(tiny_checkpoint, case, mode, tmp_path, capsys):
+    import torch
+    import diagnose
+    path = str(tmp_path / "crafted.pt")
+    torch.save(crafted(tiny_checkpoint)[case], path)
+    main, args = (diagnose.main, [path]) if mode == "diagnose" else (None, [mode, path])
+    assert "is malformed: its " in cli_error(capsys, main, args)
+
+
+@pytest.mark.parametrize("drop, says", [("critic", "lacks critic"), ("workers", "lacks its replay buffers")])
+def test_a_partial_checkpoint_is_refused_for_resume_and_diagnosis(tiny_checkpoint, drop, says, tmp_path, capsys):
+    import torch
+    import diagnose
+    ck = tiny_checkpoint
+    partial = {**ck, "agent": {k: v for k, v in ck["agent"].items() if k != drop}} if drop == "critic" else \
+        {k: v for k, v in ck.items() if k != drop}
+    path = str(tmp_path / "partial.pt")
+    torch.save(partial, path)
+    assert says in cli_error(capsys, None, ["--resume", path])
+    assert "checkpoint" in cli_error(capsys, diagnose.main, [path])
