@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -35,6 +36,7 @@ def make_env(cfg, render_size: int | None = None) -> gym.Env:
         import bitflip  # noqa: F401  (registers BitFlip-v0)
         return gym.make(gid, n_bits=cfg.n_bits, discrete=cfg.discrete_bitflip, max_episode_steps=cfg.n_bits)
     render = {"render_mode": "rgb_array", "width": render_size, "height": render_size} if render_size else {}
+    report_mujoco_warnings_once()
     if gid.startswith("FetchStack"):
         import fetch_stack  # noqa: F401  (registers FetchStack1-v0 ... FetchStack6-v0)
         return gym.make(gid, reward_type=cfg.reward, **render)
@@ -42,6 +44,25 @@ def make_env(cfg, render_size: int | None = None) -> gym.Env:
         import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
     return consistent_observations(gym.make(gid, **render))
+
+
+MUJOCO_WARNINGS_SEEN: set = set()      # the kinds reported so far: MuJoCo's handler is one for the process
+
+
+def report_mujoco_warning(message: str):
+    """A MuJoCo warning (a NaN action from a diverged policy, an unstable simulation) on stderr, each kind
+    once, instead of MuJoCo's default, which also appends every one to MUJOCO_LOG.TXT in the working
+    directory."""
+    kind = message.split(" Time = ")[0].strip()
+    if kind not in MUJOCO_WARNINGS_SEEN:
+        MUJOCO_WARNINGS_SEEN.add(kind)
+        print(f"warning: MuJoCo: {kind}", file=sys.stderr, flush=True)
+
+
+def report_mujoco_warnings_once():
+    import mujoco
+    if mujoco.get_mju_user_warning() is not report_mujoco_warning:
+        mujoco.set_mju_user_warning(report_mujoco_warning)
 
 
 def consistent_observations(env: gym.Env) -> gym.Env:

@@ -442,3 +442,13 @@ def test_a_partial_checkpoint_is_refused_for_resume_and_diagnosis(tiny_checkpoin
     torch.save(partial, path)
     assert says in cli_error(capsys, None, ["--resume", path])
     assert "checkpoint" in cli_error(capsys, diagnose.main, [path])
+
+
+def test_a_diverging_run_writes_nothing_outside_its_run_folder(tmp_path):
+    """Its NaN actions make MuJoCo warn: once on stderr, never into a MUJOCO_LOG.TXT in the working directory."""
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "oe.py"), "--env", "FetchReach", "--epochs", "1", "--cycles",
+                          "2", "--optim-steps", "2", "--test-episodes", "1", "--lr-actor", "1e18", "--no-progress",
+                          "--run-dir", str(tmp_path / "run")], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 1 and out.stderr.splitlines()[-1].startswith("error: epoch 1: ")
+    assert out.stderr.count("warning: MuJoCo: ") <= 2 and "Traceback" not in out.stderr
+    assert sorted(os.listdir(tmp_path)) == ["run"]
