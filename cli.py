@@ -28,6 +28,7 @@ from oe import Agent, Config, DQNAgent, Run, rollout, train
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
+PLAY_MAY_TAKE = {"test_episodes", "seed", "device", "progress", "env", "torch_threads"}   # the rest is the saved run's
 # Settings beyond the paper that no recipe and no README claim uses, retired: (the value that meant off, the
 # commit that last had them, the page that measured them). Their curves stay reproducible from that commit.
 RETIRED = {"bc_mean_kept": (False, "44cd22b", "results/stack_search/README.md"),
@@ -187,9 +188,16 @@ def config_from_args(given: dict) -> Config:
                          "not --bc-only)")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
+    if not cfg.her and not cfg.demo_hindsight and {"her_strategy", "her_k"} & set(given):
+        raise UsageError(f"--{sorted({'her_strategy', 'her_k'} & set(given))[0].replace('_', '-')} sets HER's "
+                         "relabelling, which --no-her turns off")
+    if not cfg.run_dir.strip() and "run_dir" in given:
+        raise UsageError("--run-dir names no folder: give a path, or leave it out for runs/<env>-<method>-s<seed>")
     if cfg.bc_only:
         if not cfg.uses_demos:
             raise UsageError("--bc-only needs demonstrations, but --demos is none")
+        if "lambda1" in given:
+            raise UsageError("--bc-only has no RL term, so --lambda1 (its weight) cannot go with it")
         clash = [n for n in ("qfilter", "resets") if n in given] + (["no-bc"] if not cfg.bc else []) + \
             (["her_strategy"] if "her_strategy" in given and not cfg.demo_hindsight else [])  # its rows' relabelling
         if clash:
@@ -439,20 +447,24 @@ def main(argv=None) -> int:
     if args.video_episodes is not None and not args.video:
         raise UsageError("--video-episodes sets how many episodes --video renders: give it with --video FILE")
     args.video_episodes = 3 if args.video_episodes is None else args.video_episodes
+    if not 1 <= args.video_episodes <= MAX_VIDEO_EPISODES:
+        raise UsageError(f"--video-episodes must be in [1, {MAX_VIDEO_EPISODES}], got {args.video_episodes}")
     if args.video and not args.play:
         raise UsageError("--video renders a saved policy: give it with --play RUN_DIR")
     if args.target_policy and not args.play:
         raise UsageError("--target-policy chooses which saved policy --play tests: give it with --play RUN_DIR")
     if args.export_policy:
         return export_policy(*args.export_policy, given)
+    if args.play and set(given) - PLAY_MAY_TAKE:
+        flag = sorted(set(given) - PLAY_MAY_TAKE)[0].replace("_", "-")
+        raise UsageError(f"--play tests a saved policy as it was trained; --{flag} does not apply to it (it takes "
+                         f"{', '.join('--' + k.replace('_', '-') for k in sorted(PLAY_MAY_TAKE))})")
     if args.play and args.video:
         if os.path.splitext(args.video)[1].lower() not in (".mp4", ".gif"):
             raise UsageError(f"--video writes .mp4 or .gif, not {args.video}")
         if os.path.exists(args.video):
             raise UsageError(f"{args.video} exists; choose another name (videos are never overwritten)")
         check_writable(args.video, "video")
-        if not 1 <= args.video_episodes <= MAX_VIDEO_EPISODES:
-            raise UsageError(f"--video-episodes must be in [1, {MAX_VIDEO_EPISODES}], got {args.video_episodes}")
         import video
         video.use_offscreen_gl()
         successes = play_video(args.play, given, args.video, args.video_episodes, args.target_policy)

@@ -386,6 +386,9 @@ def main(argv=None) -> int:
     if args.episodes is None:
         args.episodes = VIDEO_EPISODES if args.video else RECORDED_EPISODES
     check_demo_flags(args)
+    if args.describe and (args.out or args.to_minari or args.video):
+        raise oe.UsageError("--describe only reads a demo file; it writes nothing, so --out, --to-minari and --video "
+                            "cannot go with it")
     if args.describe:
         env = envs.make_env(oe.Config(env=args.env, demos="none"))
         d = load(args.describe, envs.env_id(args.env), envs.env_dims(env))

@@ -452,3 +452,20 @@ def test_a_diverging_run_writes_nothing_outside_its_run_folder(tmp_path):
     assert out.returncode == 1 and out.stderr.splitlines()[-1].startswith("error: epoch 1: ")
     assert out.stderr.count("warning: MuJoCo: ") <= 2 and "Traceback" not in out.stderr
     assert sorted(os.listdir(tmp_path)) == ["run"]
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--play", "runs/x", "--hidden", "64"], "--play tests a saved policy as it was trained; --hidden does not apply"),
+    (["--play", "runs/x", "--demos", "none"], "--demos does not apply"),
+    (["--play", "runs/x", "--run-dir", "elsewhere"], "--run-dir does not apply"),
+    (["--env", "FetchReach", "--no-her", "--her-strategy", "future"], "--her-strategy sets HER's relabelling"),
+    (["--env", "FetchReach", "--no-her", "--her-k", "8"], "--her-k sets HER's relabelling"),
+    (["--bc-only", "--lambda1", "0.1"], "--bc-only has no RL term, so --lambda1"),
+    (["--run-dir", " "], "--run-dir names no folder"),
+])
+def test_a_combination_that_cannot_mean_what_it_says_is_refused_in_one_line(args, says, capsys):
+    assert says in cli_error(capsys, None, args)
+
+
+def test_describe_writes_nothing_so_it_takes_no_output(capsys, pick_file):
+    assert "--describe only reads a demo file" in cli_error(capsys, demos.main, ["--describe", pick_file, "--out", "x.npz"])
