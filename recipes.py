@@ -29,14 +29,14 @@ class Recipe:
 RECIPES = {r.name: r for r in (
     Recipe("pick-and-place", "the paper's method on FetchPickAndPlace, every value the paper's",
            ("--env", "FetchPickAndPlace", "--epochs", "100", "--cycles", "10", "--test-episodes", "50"),
-           100_000, "0.92 fp32 / 0.94 bf16 (3 seeds each)", "42 min", "36 min",
+           100_000, "0.92 fp32 / 0.94 bf16 (3 seeds each)", "42 min", "22-36 min",
            ("pick_and_place/oe", "pick_and_place_bf16/oe")),
     Recipe("stack2", "FetchStack2, the method with margin 1, actor lr 3e-4, decay 0.1, target noise 0.2 "
            "(beyond the paper)",
            ("--env", "FetchStack2", "--epochs", "100", "--cycles", "50", "--test-episodes", "50",
             "--test-target-policy", "--qfilter-margin", "1", "--lr-actor", "3e-4", "--actor-weight-decay", "0.1",
             "--target-noise", "0.2"),
-           1_000_000, "0.80 actor / 0.86 target policy (3 seeds)", "3.9 h (AMD Zen 3) to 7.5 h (Intel Xeon)", "81 min",
+           1_000_000, "0.80 actor / 0.86 target policy (3 seeds)", "3.9 h (AMD Zen 3) to 7.5 h (Intel Xeon)", "81-95 min (AMD Zen 5)",
            ("stack2_confirm/margin1-lra3e-4-wd0.1-tnoise0.2",)),
     Recipe("stack3", "FetchStack3 with the step reward, the method with margin 1, actor lr 1e-4, decay 0.3, "
            "target noise 0.2, goal-relative inputs, the demos' normaliser (beyond the paper)",
