@@ -188,9 +188,9 @@ def config_from_args(given: dict) -> Config:
                          "not --bc-only)")
     if "qfilter" in given and cfg.qfilter and not cfg.bc:
         raise UsageError("--qfilter filters the BC loss, which --no-bc turns off")
-    if not cfg.her and not cfg.demo_hindsight and {"her_strategy", "her_k"} & set(given):
-        raise UsageError(f"--{sorted({'her_strategy', 'her_k'} & set(given))[0].replace('_', '-')} sets HER's "
-                         "relabelling, which --no-her turns off")
+    if not cfg.her and not cfg.demo_hindsight and {"her_strategy", "her_k"} & set(given):   # harmless: said
+        print(f"warning: --{sorted({'her_strategy', 'her_k'} & set(given))[0].replace('_', '-')} sets HER's "
+              "relabelling, which --no-her turns off: it has no effect here", file=sys.stderr)
     if not cfg.run_dir.strip() and "run_dir" in given:
         raise UsageError("--run-dir names no folder: give a path, or leave it out for runs/<env>-<method>-s<seed>")
     if cfg.bc_only:

@@ -458,8 +458,6 @@ def test_a_diverging_run_writes_nothing_outside_its_run_folder(tmp_path):
     (["--play", "runs/x", "--hidden", "64"], "--play tests a saved policy as it was trained; --hidden does not apply"),
     (["--play", "runs/x", "--demos", "none"], "--demos does not apply"),
     (["--play", "runs/x", "--run-dir", "elsewhere"], "--run-dir does not apply"),
-    (["--env", "FetchReach", "--no-her", "--her-strategy", "future"], "--her-strategy sets HER's relabelling"),
-    (["--env", "FetchReach", "--no-her", "--her-k", "8"], "--her-k sets HER's relabelling"),
     (["--bc-only", "--lambda1", "0.1"], "--bc-only has no RL term, so --lambda1"),
     (["--run-dir", " "], "--run-dir names no folder"),
 ])
@@ -469,3 +467,12 @@ def test_a_combination_that_cannot_mean_what_it_says_is_refused_in_one_line(args
 
 def test_describe_writes_nothing_so_it_takes_no_output(capsys, pick_file):
     assert "--describe only reads a demo file" in cli_error(capsys, demos.main, ["--describe", pick_file, "--out", "x.npz"])
+
+
+@pytest.mark.parametrize("flag", [["--her-strategy", "future"], ["--her-k", 8]])
+def test_a_her_setting_beside_no_her_is_harmless_and_said_in_one_warning_line(flag, capsys):
+    """--recipe bitflip --no-her, DQN alone beside DQN + HER, keeps the recipe's --her-strategy: harmless."""
+    cfg = cli.config_from_args({"env": "FetchReach", "her": False, flag[0][2:].replace("-", "_"): flag[1]})
+    assert not cfg.her
+    assert capsys.readouterr().err == (f"warning: {flag[0]} sets HER's relabelling, which --no-her turns off: it has "
+                                       "no effect here\n")
