@@ -229,6 +229,8 @@ def _check_shapes(shapes: dict, path: str, gid: str, dims: dict, state_shapes: d
     if len(shapes["success"]) != 1:
         raise DemoFileError(f"demo file {path}: success has shape {tuple(shapes['success'])}, not (episodes,)")
     T, E = dims["T"], shapes["success"][0]
+    if E == 0:
+        raise DemoFileError(f"demo file {path} holds no episodes")
     steps = shapes["actions"][1] if len(shapes["actions"]) == 3 else None
     if steps is not None and steps != T:
         raise DemoFileError(f"demo file {path}: its episodes have {steps} steps, {gid}'s horizon is {T}; "

@@ -476,3 +476,11 @@ def test_a_her_setting_beside_no_her_is_harmless_and_said_in_one_warning_line(fl
     assert not cfg.her
     assert capsys.readouterr().err == (f"warning: {flag[0]} sets HER's relabelling, which --no-her turns off: it has "
                                        "no effect here\n")
+
+
+def test_a_demo_file_of_no_episodes_is_one_line_not_a_success_of_nan(capsys, pick_file, tmp_path):
+    d = demo_file.load(pick_file, PICK, envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none"))))
+    arrays = {"obs": d.o[:0], "achieved_goal": d.ag[:0], "desired_goal": d.g[:0], "actions": d.u[:0],
+              "success": d.success[:0], **{k: v[:0] for k, v in d.states.items()}}
+    demos.save(str(tmp_path / "zero.npz"), arrays, d.meta)
+    assert "holds no episodes" in cli_error(capsys, demos.main, ["--describe", str(tmp_path / "zero.npz")])
