@@ -170,8 +170,11 @@ def _npz_headers(path: str) -> dict:
     headers = {}
     with zipfile.ZipFile(path) as archive:
         for member in archive.namelist():
+            key = member[:-4] if member.endswith(".npy") else member
+            if key in headers:      # "obs" and "obs.npy", or one name twice: whose data would be read is unclear
+                raise DemoFileError(f"demo file {path} holds two members named {key!r}")
             with archive.open(member) as fp:
-                headers[member[:-4] if member.endswith(".npy") else member] = _read_npy_header(fp)
+                headers[key] = _read_npy_header(fp)
     return headers
 
 

@@ -484,3 +484,12 @@ def test_a_demo_file_of_no_episodes_is_one_line_not_a_success_of_nan(capsys, pic
               "success": d.success[:0], **{k: v[:0] for k, v in d.states.items()}}
     demos.save(str(tmp_path / "zero.npz"), arrays, d.meta)
     assert "holds no episodes" in cli_error(capsys, demos.main, ["--describe", str(tmp_path / "zero.npz")])
+
+
+def test_a_demo_file_with_two_members_of_one_name_is_refused(capsys, pick_file, tmp_path):
+    import shutil
+    path = str(tmp_path / "twice.npz")
+    shutil.copy(pick_file, path)
+    with zipfile.ZipFile(path, "a") as archive, zipfile.ZipFile(pick_file) as original:
+        archive.writestr("obs", original.read("obs.npy"))
+    assert "holds two members named 'obs'" in cli_error(capsys, demos.main, ["--describe", path])
