@@ -9,6 +9,7 @@ import dataclasses
 import json
 import math
 import os
+import warnings
 
 import numpy as np
 import torch
@@ -177,9 +178,13 @@ def load_checkpoint(path: str) -> dict:
     if not os.path.isfile(path):
         raise UsageError(f"no checkpoint at {path}")
     try:
-        ckpt = torch.load(path, weights_only=True, map_location="cpu")   # any device's, onto any device
+        with warnings.catch_warnings():     # torch's notes on a file's pickle protocol: it loads as data, or fails
+            warnings.simplefilter("ignore", UserWarning)
+            ckpt = torch.load(path, weights_only=True, map_location="cpu")   # any device's, onto any device
     except Exception as e:
-        raise UsageError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+        # the first sentence only: torch goes on to suggest weights_only=False, which would run the file's code
+        reason = str(e).splitlines()[0].split(". ")[0] if str(e) else ""
+        raise UsageError(f"cannot read checkpoint {path}: {type(e).__name__}: {reason}") from None
     version = ckpt.get("format", 1) if isinstance(ckpt, dict) else None    # format 1 was not yet stamped
     if version != CHECKPOINT_FORMAT:
         raise UsageError(f"checkpoint {path} has format {version!r}; this oe.py reads format {CHECKPOINT_FORMAT}")

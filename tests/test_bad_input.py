@@ -493,3 +493,13 @@ def test_a_demo_file_with_two_members_of_one_name_is_refused(capsys, pick_file, 
     with zipfile.ZipFile(path, "a") as archive, zipfile.ZipFile(pick_file) as original:
         archive.writestr("obs", original.read("obs.npy"))
     assert "holds two members named 'obs'" in cli_error(capsys, demos.main, ["--describe", path])
+
+
+def test_a_pickle_of_another_protocol_is_one_line_without_torchs_warnings_or_its_unsafe_advice(tmp_path):
+    import pickle
+    path = tmp_path / "p4.pt"
+    path.write_bytes(pickle.dumps({"format": 1, "x": [1, 2]}, protocol=4))
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "oe.py"), "--play", str(path)], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2
+    assert one_error_line(out.stderr) == f"error: cannot read checkpoint {path}: UnpicklingError: Weights only load failed"
