@@ -24,7 +24,7 @@ from hardware import native_bf16_matmuls
 from runlog import (CHECKPOINT, NORMALISERS, check_writable, is_policy, load_checkpoint, policy_state, success_text,
                     summarise_episodes, write_atomically)
 from envs import env_id, make_env
-from oe import Agent, Config, DQNAgent, Run, rollout, train
+from oe import Config, Run, agent_class, rollout, train
 
 
 RESUME_MAY_CHANGE = ("epochs", "progress", "torch_threads", "device")   # a checkpoint loads onto any device
@@ -385,7 +385,7 @@ def export_policy(path: str, out: str, given: dict) -> int:
         raise UsageError(f"{out} exists; choose another name (policy files are never overwritten)")
     check_writable(out, "policy file")
     ckpt = checkpoint_for(path, given)
-    acting = (DQNAgent if "n_actions" in ckpt["dims"] else Agent).POLICY      # as make_agent chooses
+    acting = agent_class(ckpt["dims"]).POLICY
     write_atomically(out, lambda tmp: torch.save(policy_state(ckpt, acting), tmp), "policy file")
     print(f"{out}: the policy of {path} ({ckpt['env_id']}, epoch {ckpt['epoch']}, {ckpt['env_steps']:,} env steps), "
           f"{os.path.getsize(out) / 1e6:.1f} MB")
@@ -430,7 +430,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         raise UsageError(str(e)) from None
     for arg in argv:
-        name = arg.split("=", 1)[0].removeprefix("--").removeprefix("no-").replace("-", "_")
+        name = recipes.flag_name(arg).replace("-", "_")
         if arg.startswith("--") and name in RETIRED:
             raise retired_flag_error(name)
     args = build_parser().parse_args(argv)
@@ -481,8 +481,8 @@ def main(argv=None) -> int:
         if is_policy(ckpt):
             raise UsageError(f"{args.resume} is a policy file: it plays (--play), but holds no replay buffer, "
                              "critic or optimiser to resume training from")
-        agent_class = DQNAgent if "n_actions" in ckpt["dims"] else Agent      # as make_agent chooses
-        missing = [k for k in agent_class.NETWORKS + agent_class.OPTIMISERS + NORMALISERS if k not in ckpt["agent"]]
+        agent = agent_class(ckpt["dims"])
+        missing = [k for k in agent.NETWORKS + agent.OPTIMISERS + NORMALISERS if k not in ckpt["agent"]]
         if missing or not (ckpt.get("workers") or "buffer" in ckpt):
             raise UsageError(f"checkpoint {args.resume} lacks {', '.join(missing) or 'its replay buffers (workers)'}: "
                              "not a whole run to continue")

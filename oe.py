@@ -631,9 +631,9 @@ class DQNAgent(Agent):
         return {"critic_loss": l_q.item(), "q_pi": q.mean().item()}
 
 
-def make_agent(cfg: Config, dims: dict, r_min: float, ag_in_o: slice | None = None) -> Agent:
+def agent_class(dims: dict) -> type:
     """DDPG for continuous actions, DQN for discrete ones: chosen by the env's action space."""
-    return (DQNAgent if "n_actions" in dims else Agent)(cfg, dims, r_min, ag_in_o)
+    return DQNAgent if "n_actions" in dims else Agent
 
 
 # == 9. Rollouts, resets to demonstration states (Section IV-D), evaluation ========================
@@ -713,7 +713,7 @@ class Run:
         self.dims = env_dims(self.envs[0])
         self.reward_fn = goal_reward_fn(self.envs[0])
         ag_in_o = achieved_goal_in_observation(make_env(cfg)) if cfg.goal_relative else None   # a fresh env:
-        self.agent = make_agent(cfg, self.dims, min_reward(self.envs[0]), ag_in_o)      # the run's stay unstepped
+        self.agent = agent_class(self.dims)(cfg, self.dims, min_reward(self.envs[0]), ag_in_o)   # the run's: unstepped
         broadcast_parameters(*(getattr(self.agent, name) for name in self.agent.NETWORKS))
         self.buffer = EpisodeBuffer(max(1, cfg.buffer_size // self.dims["T"]), self.dims)
         self.demos, self.demo_buf = None, None
