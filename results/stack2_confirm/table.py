@@ -24,6 +24,7 @@ VARIANTS = {  # folder: the variant's flags on top of run.sh's common ones
     "oe": "(none: the paper's form, defaults, fp32 on every machine)",
     "margin1-lra3e-4-wd0.1-tnoise0.2-bchl500k": "--qfilter-margin 1 --lr-actor 3e-4 --actor-weight-decay 0.1 --target-noise 0.2 "
                                                 "--bc-half-life 500000",
+    "margin1-lra1e-4-wd0.1-tnoise0.2": "--qfilter-margin 1 --lr-actor 1e-4 --actor-weight-decay 0.1 --target-noise 0.2",
 }
 MARKS = (300_000, 500_000, 1_000_000)
 
