@@ -1,4 +1,4 @@
-"""Every arm the FetchStack campaign (issue 25) has run, failures too, in one table per results folder
+"""Every arm the FetchStack campaign has run, failures too, in one table per results folder
 (results/stack_search/README.md, between the campaign-arms markers): per variant and seed, the flags that set it
 apart from the folder's other runs (read from its seed file's command, so nothing is transcribed by hand), the env
 steps it reached, the mean test success of its last 5 evaluations and its best 5-evaluation mean (with where it
@@ -10,7 +10,6 @@ flight or was lost unfinished. The plays of 200 test episodes and what each arm 
 import csv
 import glob
 import os
-import re
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -30,13 +29,12 @@ NOT_FLAGS = ("--seed", "--no-progress")   # the same for every run: a seed is it
 
 def flag_groups(command: str) -> list[str]:
     """A seed file's oe.py command as its flags, each with its values ('--lr-actor 3e-4'), paths to the
-    repository's demo files shortened to demos/NAME."""
+    demo files shortened to demos/NAME (where `python demos.py ... --out demos/NAME` makes them on any machine)."""
     tokens = command.split()
     groups = []
     for token in tokens[tokens.index("oe.py") + 1:] if "oe.py" in tokens else []:   # past the launcher
-        if "/demos/" in token:
-            token = "demos/" + token.rsplit("/demos/", 1)[1]
-        token = re.sub(r"^/(root|home/[^/]+)/", "~/", token)   # a home directory's files, the same on any machine
+        if token.endswith(".npz") and "/" in token:
+            token = "demos/" + os.path.basename(token)
         if token.startswith("--") or not groups:
             groups.append(token)
         else:
