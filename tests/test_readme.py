@@ -61,7 +61,7 @@ def test_the_recipes_table_is_the_one_recipes_py_makes():
 def test_the_readme_is_read_in_ten_minutes_and_names_no_machine_of_ours():
     readme = open(os.path.join(ROOT, "README.md")).read()
     assert readme.count("\n") <= 200
-    pages = [os.path.join(ROOT, "README.md")] + [os.path.join(folder, f) for sub in ("docs", "notebooks")
+    pages = [os.path.join(ROOT, "README.md")] + [os.path.join(folder, f) for sub in ("docs", "notebooks", "results")
                                                    for folder, _, files in os.walk(os.path.join(ROOT, sub)) for f in files
                                                    if f.endswith((".md", ".ipynb"))]
     found = [(os.path.relpath(p, ROOT), m.group()) for p in pages

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# DDPG + HER without demonstrations (issue 2's curves): bit-flipping with no HER, final and future,
+# DDPG + HER without demonstrations: bit-flipping with no HER, final and future,
 # FetchReach, FetchPush. Seed 0 each (one seed: these curves show behaviour, they rank nothing).
 set -eu
 bits="--env BitFlip --hidden 64 --layers 2 --test-episodes 50"

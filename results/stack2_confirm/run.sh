@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Stage 2 of the FetchStack campaign (issue 25): the candidate configuration and its references, 3 (or 2)
+# Stage 2 of the FetchStack campaign: the candidate configuration and its references, 3 (or 2)
 # seeds each to 1M env steps, at the settings of results/stack_search (FetchStack2, sparse reward, 100
 # scripted demos, 50 test episodes per epoch, 10k env steps per epoch) in fp32 (the default precision, and
 # what a CPU without native bf16 runs), every run with --test-target-policy: the target (Polyak-averaged)

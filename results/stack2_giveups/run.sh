@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # FetchStack2 from a demonstrator whose imperfection is in its choices, not its motion (claim 3; the FetchStack
-# campaign's stage 4, issue 25): the clean scripted stacker that gives up (stops moving and opens its gripper, at
+# campaign's stage 4): the clean scripted stacker that gives up (stops moving and opens its gripper, at
 # a random step of the episode's first half) in 40% of the episodes, failures kept. No action noise and no
 # detour: on results/stack2_imperfect_moderate those alone made cloning fail (BC alone 0.02 on 100 noisy
 # detouring demos that all succeed), so there was nothing for the filter to improve on. Here the bad actions are

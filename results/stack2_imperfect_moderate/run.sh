@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# FetchStack2 from a moderately imperfect stacking demonstrator (claim 3; the FetchStack campaign's stage 4,
-# issue 25): the scripted stacker with Gaussian action noise 0.1, a 5 cm detour first, and giving up in 40%
+# FetchStack2 from a moderately imperfect stacking demonstrator (claim 3; the FetchStack campaign's stage 4):
+# the scripted stacker with Gaussian action noise 0.1, a 5 cm detour first, and giving up in 40%
 # of the episodes (failures kept), at the clean stacker's speed otherwise. Its 100 demos (seed 2018)
 # succeed in 54%, at a median of 79 of the 100 steps (the clean one: 100%, 67; results/stack2_imperfect's:
 # 49%, 92, which left no time to improve on). Noise 0.2 or more makes the grasp fail: 0% success.

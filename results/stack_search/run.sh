@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The FetchStack2 search (issue 18): one factor at a time against the defaults, sparse reward, 100
+# The FetchStack2 search: one factor at a time against the defaults, sparse reward, 100
 # scripted demos, 50 test episodes per epoch, epochs of 50 cycles (2 episodes of 100 steps, 40
 # optimisation steps each) = 10k env steps per epoch, every run in --precision auto: bf16 where the CPU
 # has it natively (the speed issue's step, whose learning equivalence is checked in
