@@ -10,6 +10,7 @@ import json
 import math
 import os
 import warnings
+import zipfile
 
 import numpy as np
 import torch
@@ -172,11 +173,31 @@ def save_checkpoint(state: dict, path: str):
     write_atomically(path, lambda tmp: torch.save(state, tmp), "checkpoint", epoch=state["epoch"])
 
 
+def check_stored_archive(path: str, what: str):
+    """torch.save writes an uncompressed zip archive, so a checkpoint unpacks to no more than its size on
+    disk. A compressed member could unpack to any size (a few MB of deflated zeros to GB): refused from the
+    zip directory alone, before anything is read."""
+    if not zipfile.is_zipfile(path):
+        raise UsageError(f"cannot read {what} {path}: not a zip archive as torch.save writes")
+    with zipfile.ZipFile(path) as archive:
+        members = archive.infolist()
+    packed = [m.filename for m in members if m.compress_type != zipfile.ZIP_STORED]
+    if packed:
+        raise UsageError(f"{what} {path} holds compressed members ({packed[0]}), which torch.save never writes: "
+                         f"refused unread, since they could unpack to any size")
+    if sum(m.file_size for m in members) > os.path.getsize(path):
+        raise UsageError(f"{what} {path} is malformed: its members claim more bytes than the file holds")
+
+
 def load_checkpoint(path: str) -> dict:
     if os.path.isdir(path):
         path = os.path.join(path, CHECKPOINT)
     if not os.path.isfile(path):
         raise UsageError(f"no checkpoint at {path}")
+    try:
+        check_stored_archive(path, "checkpoint")
+    except zipfile.BadZipFile as e:
+        raise UsageError(f"cannot read checkpoint {path}: BadZipFile: {e}") from None
     try:
         with warnings.catch_warnings():     # torch's notes on a file's pickle protocol: it loads as data, or fails
             warnings.simplefilter("ignore", UserWarning)

@@ -495,11 +495,27 @@ def test_a_demo_file_with_two_members_of_one_name_is_refused(capsys, pick_file, 
     assert "holds two members named 'obs'" in cli_error(capsys, demos.main, ["--describe", path])
 
 
-def test_a_pickle_of_another_protocol_is_one_line_without_torchs_warnings_or_its_unsafe_advice(tmp_path):
+def test_a_bare_pickle_is_one_line_without_torchs_warnings_or_its_unsafe_advice(tmp_path):
     import pickle
     path = tmp_path / "p4.pt"
     path.write_bytes(pickle.dumps({"format": 1, "x": [1, 2]}, protocol=4))
     out = subprocess.run([sys.executable, os.path.join(ROOT, "oe.py"), "--play", str(path)], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode == 2
-    assert one_error_line(out.stderr) == f"error: cannot read checkpoint {path}: UnpicklingError: Weights only load failed"
+    assert one_error_line(out.stderr) == f"error: cannot read checkpoint {path}: not a zip archive as torch.save writes"
+
+
+@pytest.mark.parametrize("mode", ["play", "resume", "diagnose"])
+def test_a_checkpoint_with_compressed_members_is_refused_before_anything_is_unpacked(tiny_checkpoint, tmp_path, capsys,
+                                                                                     mode):
+    """torch.save never compresses, so a checkpoint unpacks to its size on disk; deflated members (a few MB of
+    zeros can unpack to GB) are refused from the zip directory alone."""
+    import torch
+    import diagnose
+    plain, bomb = str(tmp_path / "plain.pt"), str(tmp_path / "bomb.pt")
+    torch.save(tiny_checkpoint, plain)
+    with zipfile.ZipFile(plain) as src, zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as dst:
+        for member in src.infolist():
+            dst.writestr(member.filename, src.read(member.filename))
+    main, argv = (diagnose.main, [bomb]) if mode == "diagnose" else (None, [f"--{mode}", bomb])
+    assert "holds compressed members" in cli_error(capsys, main, argv)
