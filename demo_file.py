@@ -29,6 +29,7 @@ records) and putting an env back in one (set_sim_state, what a reset to a demo s
 from __future__ import annotations
 
 import codecs
+import contextlib
 import json
 import os
 import pickle
@@ -40,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+CHUNK_EPISODES = 500              # what reads a whole demo file holds this many episodes at a time
 MINARI_PREFIX = "minari:"         # --demos minari:NAME names a local Minari dataset, not a file
 MINARI_META_KEY = "oe_demo_meta"  # the dataset metadata entry that holds a demo file's meta (JSON)
 DEMO_SEED = 2018                  # the cached demos of `--demos auto` are always made from this seed
@@ -115,14 +117,39 @@ def load(path: str, gid: str, dims: dict, episodes: int | None = None, state_sha
     many are read, after the shapes the file declares are checked against the env: memory stays that
     of the episodes used, whatever the file says it holds. `state_shapes` (STATE_KEYS -> the env's
     shape of each, from demo_file.sim_state_shapes) makes the simulator states fit the env too."""
-    if path.startswith(MINARI_PREFIX):
+    return next(chunks(path, gid, dims, episodes, episodes, state_shapes))
+
+
+def chunks(path: str, gid: str, dims: dict, size: int | None = CHUNK_EPISODES, episodes: int | None = None,
+           state_shapes: dict | None = None):
+    """The demonstrations of a demo file or `minari:NAME` (the first `episodes`, all when None), `size`
+    at a time (all at once when None), each chunk checked as `load` checks them: what reads a whole
+    file (demos.py --describe, --from) holds one chunk in memory, whatever the file declares."""
+    def checked(data, first: bool) -> Demos:
         try:
-            data = read_minari(path[len(MINARI_PREFIX):], episodes)
-            return _checked(data, path, gid, dims, state_shapes, episodes)
+            return _checked(data, path, gid, dims, state_shapes, episodes if first else None)
+        except DemoFileError:
+            raise
+        except Exception as e:  # whatever a damaged file gets past the checks still ends in one line
+            raise DemoFileError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
+    for i, data in enumerate(_raw_chunks(path, gid, dims, size, episodes, state_shapes)):
+        yield checked(data, i == 0)
+
+
+def _raw_chunks(path: str, gid: str, dims: dict, size: int | None, episodes: int | None, state_shapes: dict | None):
+    """The arrays of `chunks`, unchecked but for what must be known before anything is unpacked."""
+    if path.startswith(MINARI_PREFIX):
+        dataset_id = path[len(MINARI_PREFIX):]
+        try:
+            total = minari_episodes(dataset_id)
+            stop = total if episodes is None else min(total, episodes)
+            for first in range(0, max(stop, 1), size or max(stop, 1)):
+                yield read_minari(dataset_id, first, min(stop, first + (size or stop)))
         except DemoFileError:
             raise
         except Exception as e:
             raise DemoFileError(f"cannot read Minari dataset {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+        return
     if not os.path.isfile(path):
         raise DemoFileError(f"no demo file at {path}")
     if not zipfile.is_zipfile(path):
@@ -133,20 +160,31 @@ def load(path: str, gid: str, dims: dict, episodes: int | None = None, state_sha
             data = _load_baselines(path)
         else:
             if "meta" in headers:               # the env it was made on first: the plainest mismatch
-                _meta(_read_npz_leading(path, {"meta": headers["meta"]}, None)["meta"], path, gid)
+                _meta(next(_npz_rows(path, {"meta": headers["meta"]}, None, None))["meta"], path, gid)
+            for k in ARRAY_KEYS + STATE_KEYS:   # numbers of at most 8 bytes, from the headers, before any is read
+                if k in headers and (headers[k][2].kind not in "biuf" or headers[k][2].itemsize > 8):
+                    raise DemoFileError(f"demo file {path}: {k} holds {headers[k][2]} values, not numbers")
             _check_shapes({k: shape for k, (shape, _, _) in headers.items()}, path, gid, dims, state_shapes,
                           episodes)
-            data = _read_npz_leading(path, headers, episodes)
+            data = None
     except DemoFileError:
         raise
     except Exception as e:
         raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
-    try:
-        return _checked(data, path, gid, dims, state_shapes)
-    except DemoFileError:
-        raise
-    except Exception as e:      # whatever a damaged file gets past the checks still ends in one line
-        raise DemoFileError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
+    if data is not None:
+        yield data
+        return
+    rows = _npz_rows(path, headers, episodes, size)
+    while True:
+        try:
+            data = next(rows)
+        except StopIteration:
+            return
+        except DemoFileError:
+            raise
+        except Exception as e:
+            raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
+        yield data
 
 
 def for_run(demos: str, gid: str, dims: dict, n_demos: int, resets: bool, rank: int = 0, world: int = 1,
@@ -187,35 +225,59 @@ def _read_npy_header(fp) -> tuple:
 MAX_META_BYTES = 1 << 20          # a demo file's JSON meta is a few hundred bytes; refuse a huge one unread
 
 
-def _read_npz_leading(path: str, headers: dict, episodes: int | None) -> dict:
-    """The arrays this format uses (ARRAY_KEYS, STATE_KEYS, meta), each cut to its first `episodes`
-    rows as it is decompressed (all of them when episodes is None); other entries are not read."""
-    data = {}
-    with zipfile.ZipFile(path) as archive:
+def _npz_rows(path: str, headers: dict, episodes: int | None, size: int | None):
+    """The arrays this format uses (ARRAY_KEYS, STATE_KEYS, meta) of the first `episodes` rows (all when
+    None), `size` rows at a time (all at once when None), each read as it is decompressed; meta comes whole
+    with every chunk, other entries are not read. One chunk reads the members one after another; several
+    keep them open side by side, so that none is decompressed twice."""
+    keys = [k for k in ARRAY_KEYS + STATE_KEYS if k in headers]
+    for key in keys:
+        if headers[key][1] and len(headers[key][0]) > 1:
+            raise DemoFileError(f"demo file {path}: {key} is stored in Fortran order; save it in C order "
+                                f"(numpy's default) so that its episodes can be read one by one")
+    total = min((headers[k][0][0] for k in keys), default=0)
+    total = total if episodes is None else min(total, episodes)
+    rows = lambda key, n: np.empty((n,) + tuple(headers[key][0][1:]), headers[key][2])
+    with zipfile.ZipFile(path) as archive, contextlib.ExitStack() as opened:
         names = set(archive.namelist())
-        for key in [k for k in ARRAY_KEYS + STATE_KEYS + ("meta",) if k in headers]:
-            shape, fortran, dtype = headers[key]
-            if key == "meta":
-                if dtype.itemsize > MAX_META_BYTES or shape != ():
-                    raise DemoFileError(f"demo file {path}: its meta entry is not one JSON string of at most "
-                                        f"{MAX_META_BYTES} bytes")
-                rows = shape
-            else:
-                if fortran and len(shape) > 1:
-                    raise DemoFileError(f"demo file {path}: {key} is stored in Fortran order; save it in C order "
-                                        f"(numpy's default) so that its episodes can be read one by one")
-                rows = (shape[0] if episodes is None else min(shape[0], episodes),) + tuple(shape[1:])
-            array = np.empty(rows, dtype)
-            with archive.open(key + ".npy" if key + ".npy" in names else key) as fp:
+        member = lambda key: archive.open(key + ".npy" if key + ".npy" in names else key)
+
+        def read(fp, key: str, array: np.ndarray, header: bool = True) -> np.ndarray:
+            if header:
                 _read_npy_header(fp)
-                view, done = memoryview(array.reshape(-1).view(np.uint8)), 0
-                while done < array.nbytes:
-                    got = fp.readinto(view[done:])
-                    if not got:
-                        raise DemoFileError(f"demo file {path}: {key} ends before its declared shape {shape}")
-                    done += got
-            data[key] = array
-    return data
+            return _read_rows(fp, array, path, key, headers[key][0])
+        meta = {}
+        if "meta" in headers:
+            shape, _, dtype = headers["meta"]
+            if dtype.itemsize > MAX_META_BYTES or shape != ():
+                raise DemoFileError(f"demo file {path}: its meta entry is not one JSON string of at most "
+                                    f"{MAX_META_BYTES} bytes")
+            with member("meta") as fp:
+                meta["meta"] = read(fp, "meta", np.empty((), dtype))
+        if size is None or size >= total:
+            chunk = {}
+            for key in keys:
+                with member(key) as fp:
+                    chunk[key] = read(fp, key, rows(key, total))
+            yield {**meta, **chunk}
+            return
+        streams = {key: opened.enter_context(member(key)) for key in keys}
+        for fp in streams.values():
+            _read_npy_header(fp)
+        for first in range(0, total, size):
+            n = min(size, total - first)
+            yield {**meta, **{key: read(fp, key, rows(key, n), header=False) for key, fp in streams.items()}}
+
+
+def _read_rows(fp, array: np.ndarray, path: str, key: str, shape: tuple) -> np.ndarray:
+    """`array` filled from the member stream `fp` (past its header), which must hold that many bytes more."""
+    view, done = memoryview(array.reshape(-1).view(np.uint8)), 0
+    while done < array.nbytes:
+        got = fp.readinto(view[done:])
+        if not got:
+            raise DemoFileError(f"demo file {path}: {key} ends before its declared shape {shape}")
+        done += got
+    return array
 
 
 SIM_STATE_LIMIT = 1e4     # |qpos|, |qvel|, mocap pose: no scene of these tasks comes near (m, rad, per s)
@@ -319,10 +381,20 @@ class SafeUnpickler(pickle.Unpickler):
         return SAFE_PICKLE_GLOBALS[module, name]
 
 
+MAX_PICKLED_BYTES = 256 << 20    # a baselines file is unpickled whole: 100 episodes of Fetch are a few MB
+
+
 def _read_npz_safely(path: str) -> dict:
-    """Every array of an .npz archive; object arrays are unpickled by SafeUnpickler only."""
+    """Every array of an .npz archive; object arrays are unpickled by SafeUnpickler only, and only when the
+    archive's members unpack to at most MAX_PICKLED_BYTES (read from its directory: a pickle cannot be read
+    in parts, and a few MB of deflated pickle can unpack to GB)."""
     arrays = {}
     with zipfile.ZipFile(path) as archive:
+        unpacked = sum(m.file_size for m in archive.infolist())
+        if unpacked > MAX_PICKLED_BYTES:
+            raise DemoFileError(f"demo file {path} holds pickled objects that unpack to {unpacked / 2**20:,.0f} MB, "
+                                f"above the {MAX_PICKLED_BYTES >> 20} MB read whole here; refused unread (convert "
+                                f"it to this project's .npz layout in parts)")
         for member in archive.namelist():
             key = member[:-4] if member.endswith(".npy") else member
             with archive.open(member) as fp:
@@ -347,6 +419,8 @@ def _load_baselines(path: str) -> dict:
     These are pickled object arrays, read with SafeUnpickler: plain values only, never code."""
     try:
         f = _read_npz_safely(path)
+    except DemoFileError:
+        raise
     except RefusedPickle as e:
         raise DemoFileError(f"demo file {path} holds a pickle that asks for {e}, which is not plain data; "
                             f"refused (nothing in it was run)") from None
@@ -368,42 +442,54 @@ def _load_baselines(path: str) -> dict:
                             .splitlines()[0]) from None
 
 
-def write_minari(dataset_id: str, demos: Demos, rewards: np.ndarray, is_success: np.ndarray, env_spec=None) -> str:
-    """`demos` as the local Minari dataset `dataset_id`, in the directory Minari uses
-    (MINARI_DATASETS_PATH, else ~/.minari/datasets). rewards (E, T) and is_success (E, T+1) come from
-    the env, which this module does not know. Returns the dataset's path."""
+def write_minari(dataset_id: str, parts, env_spec=None) -> str:
+    """The demonstrations of `parts`, an iterable of (demos, rewards (E, T), is_success (E, T+1)) written as
+    they come (one part in memory at a time), as the local Minari dataset `dataset_id`, in the directory
+    Minari uses (MINARI_DATASETS_PATH, else ~/.minari/datasets). Rewards and is_success come from the env,
+    which this module does not know. Returns the dataset's path."""
+    import itertools
     import gymnasium as gym
     import minari
     from minari.data_collector import EpisodeBuffer
     path = new_minari_path(dataset_id)
-    E, T = demos.u.shape[:2]
-    goals = np.concatenate([demos.g, demos.g[:, -1:]], axis=1)        # T+1 rows, as Minari keeps observations
+    parts = iter(parts)
+    first = next(parts)
+    demos = first[0]
     box = lambda shape, low=-np.inf, high=np.inf: gym.spaces.Box(low, high, shape, np.float32)
-    observation_space = gym.spaces.Dict({"observation": box(demos.o.shape[2:]), "achieved_goal": box(goals.shape[2:]),
-                                         "desired_goal": box(goals.shape[2:])})
-    states = demos.states or {}
-    episodes = [EpisodeBuffer(
-        id=e, observations={"observation": demos.o[e], "achieved_goal": demos.ag[e], "desired_goal": goals[e]},
-        actions=demos.u[e], rewards=list(rewards[e]), terminations=[False] * T, truncations=[False] * (T - 1) + [True],
-        infos={"is_success": is_success[e].astype(bool), **{k: v[e] for k, v in states.items()}})
-        for e in range(E)]
+    observation_space = gym.spaces.Dict({"observation": box(demos.o.shape[2:]), "achieved_goal": box(demos.g.shape[2:]),
+                                         "desired_goal": box(demos.g.shape[2:])})
+
+    def episodes():
+        e = 0
+        for part, rewards, is_success in itertools.chain([first], parts):
+            T = part.u.shape[1]
+            goals = np.concatenate([part.g, part.g[:, -1:]], axis=1)      # T+1 rows, as Minari keeps observations
+            for i in range(len(part.u)):
+                yield EpisodeBuffer(
+                    id=e, observations={"observation": part.o[i], "achieved_goal": part.ag[i], "desired_goal": goals[i]},
+                    actions=part.u[i], rewards=list(rewards[i]), terminations=[False] * T,
+                    truncations=[False] * (T - 1) + [True],
+                    infos={"is_success": is_success[i].astype(bool), **{k: v[i] for k, v in (part.states or {}).items()}})
+                e += 1
     namespace = os.path.dirname(path) if "/" in dataset_id else None
     new_namespace = namespace is not None and not os.path.exists(namespace)
     try:
         with warnings.catch_warnings():     # Minari asks for an author's name and email: not ours to invent
             warnings.simplefilter("ignore", UserWarning)
             dataset = minari.create_dataset_from_buffers(
-                dataset_id, episodes, env=env_spec, eval_env=env_spec, observation_space=observation_space,
+                dataset_id, episodes(), env=env_spec, eval_env=env_spec, observation_space=observation_space,
                 action_space=box(demos.u.shape[2:], -ACTION_LIMIT, ACTION_LIMIT),
                 algorithm_name=demos.meta.get("demonstrator", "demonstrations"),
                 code_permalink="demos.py of this project",
-                description=f"{E} demonstrations of {demos.meta.get('env_id', '?')} in oe.py's layout (simulator "
-                            f"states {'in the infos' if states else 'absent'})")
+                description=f"demonstrations of {demos.meta.get('env_id', '?')} in oe.py's layout (simulator "
+                            f"states {'in the infos' if demos.states else 'absent'})")
         dataset.storage.update_metadata({MINARI_META_KEY: json.dumps(demos.meta)})
     except Exception as e:      # nothing half-written may stay behind to block the name
         shutil.rmtree(path, ignore_errors=True)
         if new_namespace:
             shutil.rmtree(namespace, ignore_errors=True)
+        if isinstance(e, DemoFileError):        # a part of the source that failed its checks while being written
+            raise
         raise DemoFileError(f"cannot write the Minari dataset {dataset_id} at {path} ({type(e).__name__}: {e}); "
                             "nothing was left behind".splitlines()[0]) from None
     return path
@@ -431,13 +517,15 @@ def new_minari_path(dataset_id: str) -> str:
     return path
 
 
-def read_minari(dataset_id: str, episodes: int | None = None) -> dict:
-    """A local Minari dataset as the arrays of this file's layout (for _checked). Its episodes must be
-    whole episodes of Dict observations (observation, achieved_goal, desired_goal), all of one length;
-    success is infos["is_success"] at the last step (else a last reward of 0, the sparse convention);
-    simulator states are taken from the infos when every one of STATE_KEYS is there. With `episodes`,
-    only the first that many are read."""
-    import minari
+MINARI_DATA_FILE = os.path.join("data", "main_data.hdf5")   # where Minari's hdf5 storage keeps the episodes
+MINARI_MAX_ROW = 1 << 16         # numbers per step of one of an episode's arrays: far above any Fetch task's
+
+
+def minari_episodes(dataset_id: str) -> int:
+    """How many episodes the local Minari dataset holds, once its metadata agrees with its data: the
+    episodes it declares are the episode groups its file holds (a count that Minari turns into an index
+    array before reading anything, so a false one costs memory)."""
+    import h5py
     from minari.storage import get_dataset_path
     path = get_dataset_path(checked_minari_id(dataset_id))
     if not os.path.isfile(os.path.join(path, "data", "metadata.json")):
@@ -450,9 +538,47 @@ def read_minari(dataset_id: str, episodes: int | None = None) -> dict:
     if not isinstance(raw, dict) or not {"observation_space", "action_space"} <= set(raw):
         raise DemoFileError(f"Minari dataset {dataset_id} does not record its observation and action spaces; "
                             f"refused (reading it would construct the env its metadata names)")
+    if raw.get("data_format", "hdf5") != "hdf5" or not os.path.isfile(os.path.join(path, MINARI_DATA_FILE)):
+        raise DemoFileError(f"Minari dataset {dataset_id} is not stored in Minari's hdf5 format, the one read here")
+    with h5py.File(os.path.join(path, MINARI_DATA_FILE), "r") as f:
+        held = len(f.keys())
+    declared = raw.get("total_episodes")
+    if declared != held:
+        raise DemoFileError(f"Minari dataset {dataset_id}: its metadata declares {shown(declared)} episodes, its data "
+                            f"holds {held}; refused")
+    return held
+
+
+def _check_minari_episodes(dataset_id: str, first: int, stop: int):
+    """Each array of episodes first..stop-1, from the file's dataset headers before any is read: a step per
+    row (at most one more than the episode's total_steps) of at most MINARI_MAX_ROW numbers."""
+    import h5py
+    from minari.storage import get_dataset_path
+    with h5py.File(os.path.join(get_dataset_path(dataset_id), MINARI_DATA_FILE), "r") as f:
+        for e in range(first, stop):
+            group = f.get(f"episode_{e}")
+            steps = group.attrs.get("total_steps") if group is not None else None
+            if not isinstance(steps, (int, np.integer)) or steps < 1:
+                raise DemoFileError(f"Minari dataset {dataset_id}: episode {e} is missing or has no total_steps")
+            arrays = []
+            group.visititems(lambda name, item: arrays.append((name, item)) if isinstance(item, h5py.Dataset) else None)
+            for name, item in arrays:
+                if not item.shape or item.shape[0] > steps + 1 or int(np.prod(item.shape[1:])) > MINARI_MAX_ROW:
+                    raise DemoFileError(f"Minari dataset {dataset_id}: episode {e}'s {name} has shape {item.shape}, "
+                                        f"not one row per step of its {steps}")
+
+
+def read_minari(dataset_id: str, first: int, stop: int) -> dict:
+    """Episodes first..stop-1 of a local Minari dataset (minari_episodes checks it first) as the arrays of
+    this file's layout (for _checked). Its episodes must be whole episodes of Dict observations
+    (observation, achieved_goal, desired_goal), all of one length; success is infos["is_success"] at the
+    last step (else a last reward of 0, the sparse convention); simulator states are taken from the infos
+    when every one of STATE_KEYS is there."""
+    import minari
+    _check_minari_episodes(dataset_id, first, stop)
     dataset = minari.load_dataset(dataset_id, download=False)   # local only: nothing is fetched at run time
-    total = dataset.total_episodes      # too few for `episodes` is refused by _checked, after the env check
-    episodes = list(dataset.iterate_episodes(range(total if episodes is None else min(total, episodes))))
+    raw = dataset.storage.metadata
+    episodes = list(dataset.iterate_episodes(range(first, stop)))
     if not episodes:
         raise DemoFileError(f"Minari dataset {dataset_id} holds no episodes")
     lengths = sorted({len(ep) for ep in episodes})

@@ -274,14 +274,18 @@ def first_success_steps(demos: Demos, reward_fn) -> np.ndarray:
     return np.where(met.any(axis=1), met.argmax(axis=1) + 1.0, np.nan)
 
 
-def to_minari(dataset_id: str, gid: str, demos: Demos) -> str:
-    """Write `demos` of env `gid` as a local Minari dataset, with the env's rewards and per-step
-    is_success (reward 0: the goal met, as first_success_steps counts it) beside the simulator states."""
+def to_minari(dataset_id: str, gid: str, demos) -> str:
+    """Write `demos` (Demos, or an iterable of them: demo_file.chunks) of env `gid` as a local Minari dataset,
+    with the env's rewards and per-step is_success (reward 0: the goal met, as first_success_steps counts it)
+    beside the simulator states."""
     env = envs.make_env(oe.Config(env=gid, demos="none"))
     reward_fn = envs.goal_reward_fn(env)
-    goal_in_force = np.concatenate([demos.g[:, :1], demos.g], axis=1)     # at the reset, then after each step
-    is_success = reward_fn(demos.ag, goal_in_force) == 0
-    return demo_file.write_minari(dataset_id, demos, reward_fn(demos.ag[:, 1:], demos.g), is_success, env.spec)
+
+    def parts():
+        for d in [demos] if isinstance(demos, Demos) else demos:
+            goal_in_force = np.concatenate([d.g[:, :1], d.g], axis=1)     # at the reset, then after each step
+            yield d, reward_fn(d.ag[:, 1:], d.g), reward_fn(d.ag, goal_in_force) == 0
+    return demo_file.write_minari(dataset_id, parts(), env.spec)
 
 
 def ensure_cached(cfg: oe.Config):
@@ -391,8 +395,11 @@ def main(argv=None) -> int:
                             "cannot go with it")
     if args.describe:
         env = envs.make_env(oe.Config(env=args.env, demos="none"))
-        d = load(args.describe, envs.env_id(args.env), envs.env_dims(env))
-        summary = runlog.summarise_episodes(d.success, first_success_steps(d, envs.goal_reward_fn(env)))
+        success, first = [], []     # a chunk of the file at a time (demo_file.chunks): memory stays one chunk's
+        for d in demo_file.chunks(args.describe, envs.env_id(args.env), envs.env_dims(env)):
+            success.append(d.success)
+            first.append(first_success_steps(d, envs.goal_reward_fn(env)))
+        summary = runlog.summarise_episodes(np.concatenate(success), np.concatenate(first))
         print(f"{args.describe}: " + runlog.success_text(summary))
         return 0
     if args.video:
@@ -411,9 +418,10 @@ def main(argv=None) -> int:
     if args.source:
         if not args.to_minari:
             raise errors.UsageError("--from FILE converts a demo file: give --to-minari NAME")
-        d = load(args.source, gid, envs.env_dims(envs.make_env(oe.Config(env=gid, demos="none"))))
-        path = to_minari(args.to_minari, gid, d)
-        print(f"{gid}: {len(d.u)} demonstrations of {args.source} -> Minari dataset {args.to_minari} ({path})")
+        counted = []
+        parts = demo_file.chunks(args.source, gid, envs.env_dims(envs.make_env(oe.Config(env=gid, demos="none"))))
+        path = to_minari(args.to_minari, gid, (counted.append(len(d.u)) or d for d in parts))
+        print(f"{gid}: {sum(counted)} demonstrations of {args.source} -> Minari dataset {args.to_minari} ({path})")
         return 0
     if not args.out and not args.to_minari:
         raise errors.UsageError("--out FILE or --to-minari NAME is required (or --describe FILE or --video FILE)")

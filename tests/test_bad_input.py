@@ -93,6 +93,44 @@ def test_a_file_declaring_many_episodes_is_read_only_as_far_as_the_episodes_used
     assert peak < unpacked / 1000                                  # two episodes' worth, not 20,000
 
 
+def test_describing_a_file_of_many_episodes_holds_one_chunk_of_them_at_a_time(tmp_path, pick_env, capsys):
+    path = str(tmp_path / "zeros.npz")
+    shapes = pick_shapes(10 * demo_file.CHUNK_EPISODES, pick_env)
+    compressed_zeros_npz(path, shapes, {"env_id": PICK})
+    unpacked = sum(int(np.prod(s)) * np.dtype(t).itemsize for s, t in shapes.values())
+    tracemalloc.start()
+    assert demos.main(["--env", "FetchPickAndPlace", "--describe", path]) == 0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert f"success 0.000 over {10 * demo_file.CHUNK_EPISODES} episodes" in capsys.readouterr().out
+    assert peak < unpacked / 3          # a chunk, its checks' temporaries and the figures: not the ten chunks
+
+
+def test_a_number_array_of_another_item_type_is_refused_from_its_header_before_it_is_read(tmp_path, pick_env):
+    path = str(tmp_path / "void.npz")
+    shapes = {**pick_shapes(2, pick_env)}
+    shapes["obs"] = (shapes["obs"][0], np.dtype(("V", 100_000)))      # 2 x 51 x 25 items of 100 kB: 255 MB unpacked
+    compressed_zeros_npz(path, shapes, {"env_id": PICK})
+    tracemalloc.start()
+    with pytest.raises(demo_file.DemoFileError, match="obs holds .V100000 values, not numbers"):
+        demo_file.load(path, PICK, envs.env_dims(pick_env))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 10 << 20
+
+
+def test_a_baselines_file_whose_pickles_unpack_beyond_the_bound_is_refused_unread(tmp_path, pick_env, monkeypatch):
+    path = str(tmp_path / "baselines.npz")
+    obs = np.empty((1, 2), object)
+    obs[0] = [{"observation": np.zeros(25), "achieved_goal": np.zeros(3), "desired_goal": np.zeros(3)}] * 2
+    info = np.empty((1, 1), object)
+    info[0, 0] = {"is_success": 0.0}
+    np.savez_compressed(path, obs=obs, acs=np.zeros((1, 1, 4)), info=info)
+    monkeypatch.setattr(demo_file, "MAX_PICKLED_BYTES", 1024)
+    with pytest.raises(demo_file.DemoFileError, match="holds pickled objects that unpack to .* refused unread"):
+        demo_file.load(path, PICK, envs.env_dims(pick_env))
+
+
 def test_asking_for_more_demos_than_a_file_holds_is_refused_before_reading(tmp_path, pick_env):
     path = str(tmp_path / "few.npz")
     compressed_zeros_npz(path, pick_shapes(3, pick_env), {"env_id": PICK})

@@ -140,3 +140,28 @@ def test_a_failed_minari_export_leaves_no_folder_behind(pick_file, tmp_path, mon
     monkeypatch.undo()
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     assert demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/pick-v0"]) == 0
+
+
+def test_a_dataset_whose_metadata_miscounts_its_episodes_is_refused_before_minari_reads_it(pick_file, capsys):
+    """Minari makes an index array of the declared count before reading: 300 million would be 2.4 GB."""
+    assert cli.cli(demos.main, ["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/count-v0"]) == 0
+    meta_path = os.path.join(os.environ["MINARI_DATASETS_PATH"], "oe", "count-v0", "data", "metadata.json")
+    with open(meta_path) as f:
+        meta = json.load(f)
+    meta["total_episodes"] = 300_000_000
+    with open(meta_path, "w") as f:
+        json.dump(meta, f)
+    with pytest.raises(demo_file.DemoFileError, match="declares 300000000 episodes, its data holds"):
+        demo_file.load("minari:oe/count-v0", PICK, envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace",
+                                                                                         demos="none"))))
+
+
+def test_an_episode_array_longer_than_its_episode_is_refused_from_the_hdf5_header(pick_file):
+    import h5py
+    assert cli.cli(demos.main, ["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/long-v0"]) == 0
+    data = os.path.join(os.environ["MINARI_DATASETS_PATH"], "oe", "long-v0", demo_file.MINARI_DATA_FILE)
+    with h5py.File(data, "a") as f:     # declared, never written: gigabytes of fill value on reading
+        f["episode_0"].create_dataset("infos/huge", shape=(10_000_000, 64), dtype="f8", chunks=True, compression="gzip")
+    with pytest.raises(demo_file.DemoFileError, match="episode 0's infos/huge has shape"):
+        demo_file.load("minari:oe/long-v0", PICK, envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace",
+                                                                                        demos="none"))))
