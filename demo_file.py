@@ -462,6 +462,7 @@ def write_minari(dataset_id: str, parts, env_spec=None) -> str:
     def episodes():
         e = 0
         for part, rewards, is_success in itertools.chain([first], parts):
+            check_minari_space(path, dataset_id, part)
             T = part.u.shape[1]
             goals = np.concatenate([part.g, part.g[:, -1:]], axis=1)      # T+1 rows, as Minari keeps observations
             for i in range(len(part.u)):
@@ -507,14 +508,51 @@ def checked_minari_id(dataset_id: str) -> str:
     return dataset_id
 
 
-def new_minari_path(dataset_id: str) -> str:
-    """Where the Minari dataset `dataset_id` will be written; a one-line error if one is there already."""
+def minari_path(dataset_id: str) -> str:
+    """Where the Minari dataset `dataset_id` is, or will be: in MINARI_DATASETS_PATH, else ~/.minari/datasets,
+    a folder Minari makes on first use (one that cannot be made, or is a file, is one line)."""
     from minari.storage import get_dataset_path
-    path = str(get_dataset_path(checked_minari_id(dataset_id)))
+    checked_minari_id(dataset_id)
+    try:
+        return str(get_dataset_path(dataset_id))
+    except OSError as e:
+        folder = os.environ.get("MINARI_DATASETS_PATH", os.path.join("~", ".minari", "datasets"))
+        why = "it is a file" if os.path.isfile(os.path.expanduser(folder)) else e.strerror or e
+        raise DemoFileError(f"cannot use the Minari datasets folder {folder}: {why}") from None
+
+
+def new_minari_path(dataset_id: str) -> str:
+    """Where the Minari dataset `dataset_id` will be written; a one-line error if one is there already, or
+    if its folder cannot be written."""
+    path = minari_path(dataset_id)
     if os.path.exists(path):
         raise DemoFileError(f"a Minari dataset {dataset_id} exists already at {path}; choose another name "
                             f"(Minari never overwrites one)")
+    folder = os.path.dirname(path)
+    while not os.path.isdir(folder):        # the namespace folder may not be there yet: its nearest ancestor
+        folder = os.path.dirname(folder)
+    if not os.access(folder, os.W_OK):
+        raise DemoFileError(f"cannot write the Minari dataset {dataset_id}: {folder} is read-only")
     return path
+
+
+MINARI_EPISODE_BYTES = 64 << 10   # HDF5's groups, attributes and chunk index of one episode, above its data
+MINARI_SPACE_MARGIN = 64 << 20    # free space kept beyond the next part's estimate: HDF5 on a full disk can crash
+
+
+def check_minari_space(path: str, dataset_id: str, demos: "Demos"):
+    """Before a part of a dataset is written: room for it (twice its arrays, as HDF5 stores them, plus each
+    episode's overhead) and a margin on the disk that holds `path`; else one line, before HDF5 fills it."""
+    need = 2 * sum(a.nbytes for a in (demos.o, demos.ag, demos.g, demos.u, *(demos.states or {}).values())) + \
+        len(demos.u) * MINARI_EPISODE_BYTES
+    folder = path
+    while not os.path.isdir(folder):
+        folder = os.path.dirname(folder)
+    free = shutil.disk_usage(folder).free
+    if free < need + MINARI_SPACE_MARGIN:
+        raise DemoFileError(f"not enough free space for the Minari dataset {dataset_id} at {path}: its next "
+                            f"{len(demos.u)} episodes need about {need / 2**20:,.0f} MB and a {MINARI_SPACE_MARGIN >> 20} "
+                            f"MB margin, {free / 2**20:,.0f} MB are free; nothing was left behind")
 
 
 MINARI_DATA_FILE = os.path.join("data", "main_data.hdf5")   # where Minari's hdf5 storage keeps the episodes
@@ -526,8 +564,7 @@ def minari_episodes(dataset_id: str) -> int:
     episodes it declares are the episode groups its file holds (a count that Minari turns into an index
     array before reading anything, so a false one costs memory)."""
     import h5py
-    from minari.storage import get_dataset_path
-    path = get_dataset_path(checked_minari_id(dataset_id))
+    path = minari_path(dataset_id)
     if not os.path.isfile(os.path.join(path, "data", "metadata.json")):
         raise DemoFileError(f"no local Minari dataset {dataset_id} (looked in {path}; "
                             f"`python demos.py --to-minari NAME` writes one)")
@@ -553,8 +590,7 @@ def _check_minari_episodes(dataset_id: str, first: int, stop: int):
     """Each array of episodes first..stop-1, from the file's dataset headers before any is read: a step per
     row (at most one more than the episode's total_steps) of at most MINARI_MAX_ROW numbers."""
     import h5py
-    from minari.storage import get_dataset_path
-    with h5py.File(os.path.join(get_dataset_path(dataset_id), MINARI_DATA_FILE), "r") as f:
+    with h5py.File(os.path.join(minari_path(dataset_id), MINARI_DATA_FILE), "r") as f:
         for e in range(first, stop):
             group = f.get(f"episode_{e}")
             steps = group.attrs.get("total_steps") if group is not None else None

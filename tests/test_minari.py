@@ -165,3 +165,30 @@ def test_an_episode_array_longer_than_its_episode_is_refused_from_the_hdf5_heade
     with pytest.raises(demo_file.DemoFileError, match="episode 0's infos/huge has shape"):
         demo_file.load("minari:oe/long-v0", PICK, envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace",
                                                                                         demos="none"))))
+
+
+def test_a_disk_without_room_for_the_next_part_is_one_line_before_hdf5_fills_it(pick_file, monkeypatch):
+    """HDF5 on a full disk can crash the process and leave a dataset that blocks its name: the room for each
+    part is checked before it is written."""
+    import collections
+    import shutil
+    usage = collections.namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda folder: usage(1 << 30, (1 << 30) - (1 << 20), 1 << 20))
+    with pytest.raises(demo_file.DemoFileError, match="not enough free space .* nothing was left behind"):
+        demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/full-v0"])
+    assert not os.path.exists(os.path.join(os.environ["MINARI_DATASETS_PATH"], "oe"))
+
+
+def test_a_datasets_folder_that_is_a_file_or_read_only_is_one_line(pick_file, tmp_path, monkeypatch, capsys):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(a_file))
+    dims = envs.env_dims(envs.make_env(oe.Config(env="FetchPickAndPlace", demos="none")))
+    for read in (lambda: demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/x-v0"]),
+                 lambda: demo_file.load("minari:oe/x-v0", PICK, dims)):
+        with pytest.raises(demo_file.DemoFileError, match=f"cannot use the Minari datasets folder {a_file}: it is a file"):
+            read()
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    monkeypatch.setattr(os, "access", lambda path, mode: False)        # as a read-only mount answers
+    with pytest.raises(demo_file.DemoFileError, match="cannot write the Minari dataset oe/x-v0: .* is read-only"):
+        demos.main(["--env", "FetchPickAndPlace", "--from", pick_file, "--to-minari", "oe/x-v0"])
