@@ -224,7 +224,8 @@ def tensorboard_writer(run):
     """TensorBoard event files in the run directory (`tensorboard --logdir runs`); progress.csv stays
     the record. A resumed run first drops events past its checkpoint, so no epoch is logged twice."""
     from torch.utils.tensorboard import SummaryWriter
-    try:
+    check_writable(os.path.join(run.cfg.run_dir, CHECKPOINT), "checkpoint")    # before the writer's thread starts:
+    try:                                                                        # it would fail on its own too
         return SummaryWriter(run.cfg.run_dir, purge_step=run.env_steps + 1 if run.epoch else None)
     except OSError as e:
         raise TrainingFault(f"cannot write TensorBoard events in {run.cfg.run_dir} ({e.strerror or e})") from None

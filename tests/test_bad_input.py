@@ -557,3 +557,25 @@ def test_a_checkpoint_with_compressed_members_is_refused_before_anything_is_unpa
             dst.writestr(member.filename, src.read(member.filename))
     main, argv = (diagnose.main, [bomb]) if mode == "diagnose" else (None, [f"--{mode}", bomb])
     assert "holds compressed members" in cli_error(capsys, main, argv)
+
+
+def test_resuming_into_a_read_only_run_folder_is_one_line_before_tensorboards_thread_starts(good_run, tmp_path,
+                                                                                          capsys, monkeypatch):
+    """A read-only file system (emulated: every new file in the run folder is refused as EROFS would refuse it)
+    is refused before TensorBoard's writer thread starts, which would otherwise fail on its own with a traceback."""
+    import builtins
+    import shutil
+    import threading
+    run = tmp_path / "run"
+    shutil.copytree(good_run, run)
+    real_open = builtins.open
+
+    def read_only_open(file, mode="r", *args, **kwargs):
+        if str(file).startswith(str(run)) and any(c in mode for c in "wax+"):
+            raise OSError(30, "Read-only file system")
+        return real_open(file, mode, *args, **kwargs)
+    monkeypatch.setattr(builtins, "open", read_only_open)
+    threads = threading.active_count()
+    assert cli_error(capsys, None, ["--resume", str(run), "--epochs", "2"]) == \
+        f"error: cannot write the checkpoint {run}/checkpoint.pt: Read-only file system"
+    assert threading.active_count() == threads
