@@ -65,7 +65,7 @@ def test_the_readme_is_read_in_ten_minutes_and_names_no_machine_of_ours():
                                                    for folder, _, files in os.walk(os.path.join(ROOT, sub)) for f in files
                                                    if f.endswith((".md", ".ipynb"))]
     found = [(os.path.relpath(p, ROOT), m.group()) for p in pages
-             for m in re.finditer(r"~/oe-|OE_RUNS|OE_COMMIT|in progress|/root/|/work/|/tmp/oe-|[Ii]ssue \d+|[Ss]ession \d+",
+             for m in re.finditer(r"~/oe-|OE_RUNS|OE_COMMIT|in progress|/root/|/work/|/tmp/oe-|[Ii]ssues? \d+|[Ss]essions? \d+",
                                   open(p).read())]
     assert not found, found
 
