@@ -48,7 +48,7 @@ RECIPES = {r.name: r for r in (
     Recipe("bitflip", "the HER paper's bit-flipping toy, n = 15: DQN + HER with the final strategy",
            ("--env", "BitFlip", "--n-bits", "15", "--hidden", "256", "--layers", "1", "--epochs", "15",
             "--cycles", "50", "--test-episodes", "20", "--her-strategy", "final"),
-           22_500, "1.00 (3 seeds)", "1 min", "not measured", ("bitflip_fig1/n15-final",)),
+           22_500, "1.00 (3 seeds)", "1 min", "1 min (AMD Zen 5)", ("bitflip_fig1/n15-final",)),
 )}
 
 
