@@ -43,7 +43,7 @@ RECIPES = {r.name: r for r in (
            ("--env", "FetchStack3", "--reward", "step", "--epochs", "134", "--cycles", "50", "--test-episodes", "50",
             "--test-target-policy", "--qfilter-margin", "1", "--lr-actor", "1e-4", "--actor-weight-decay", "0.3",
             "--target-noise", "0.2", "--goal-relative", "--norm-demos-only"),
-           2_010_000, "0.61 actor / 0.69 target policy (2 seeds)", "4.8 h (AMD Zen 3 and Zen 5)", "not measured",
+           2_010_000, "0.61 actor / 0.69 target policy (2 seeds)", "4.8 h (AMD Zen 3 and Zen 5)", "3.2 h (AMD Zen 5)",
            ("stack3/margin1-lra1e-4-wd0.3-tnoise0.2-goalrel-normdemos",)),
     Recipe("bitflip", "the HER paper's bit-flipping toy, n = 15: DQN + HER with the final strategy",
            ("--env", "BitFlip", "--n-bits", "15", "--hidden", "256", "--layers", "1", "--epochs", "15",
