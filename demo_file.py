@@ -125,66 +125,48 @@ def chunks(path: str, gid: str, dims: dict, size: int | None = CHUNK_EPISODES, e
     """The demonstrations of a demo file or `minari:NAME` (the first `episodes`, all when None), `size`
     at a time (all at once when None), each chunk checked as `load` checks them: what reads a whole
     file (demos.py --describe, --from) holds one chunk in memory, whatever the file declares."""
-    def checked(data, first: bool) -> Demos:
-        try:
-            return _checked(data, path, gid, dims, state_shapes, episodes if first else None)
-        except DemoFileError:
-            raise
-        except Exception as e:  # whatever a damaged file gets past the checks still ends in one line
-            raise DemoFileError(f"demo file {path} is malformed: {type(e).__name__}: {e}".splitlines()[0]) from None
     for i, data in enumerate(_raw_chunks(path, gid, dims, size, episodes, state_shapes)):
-        yield checked(data, i == 0)
+        with _one_line(f"demo file {path} is malformed"):   # whatever a damaged file gets past the checks
+            yield _checked(data, path, gid, dims, state_shapes, episodes if i == 0 else None)
+
+
+@contextlib.contextmanager
+def _one_line(what: str):
+    """Any error but a DemoFileError inside becomes the one-line DemoFileError 'what: Type: message'."""
+    try:
+        yield
+    except DemoFileError:
+        raise
+    except Exception as e:
+        raise DemoFileError(f"{what}: {type(e).__name__}: {e}".splitlines()[0]) from None
 
 
 def _raw_chunks(path: str, gid: str, dims: dict, size: int | None, episodes: int | None, state_shapes: dict | None):
     """The arrays of `chunks`, unchecked but for what must be known before anything is unpacked."""
     if path.startswith(MINARI_PREFIX):
         dataset_id = path[len(MINARI_PREFIX):]
-        try:
+        with _one_line(f"cannot read Minari dataset {path}"):
             total = minari_episodes(dataset_id)
             stop = total if episodes is None else min(total, episodes)
             for first in range(0, max(stop, 1), size or max(stop, 1)):
                 yield read_minari(dataset_id, first, min(stop, first + (size or stop)))
-        except DemoFileError:
-            raise
-        except Exception as e:
-            raise DemoFileError(f"cannot read Minari dataset {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
         return
     if not os.path.isfile(path):
         raise DemoFileError(f"no demo file at {path}")
     if not zipfile.is_zipfile(path):
         raise DemoFileError(f"cannot read demo file {path}: not an .npz archive")
-    try:
+    with _one_line(f"cannot read demo file {path}"):
         headers = _npz_headers(path)
         if any(dtype.hasobject for _, _, dtype in headers.values()):
-            data = _load_baselines(path)
-        else:
-            if "meta" in headers:               # the env it was made on first: the plainest mismatch
-                _meta(next(_npz_rows(path, {"meta": headers["meta"]}, None, None))["meta"], path, gid)
-            for k in ARRAY_KEYS + STATE_KEYS:   # numbers of at most 8 bytes, from the headers, before any is read
-                if k in headers and (headers[k][2].kind not in "biuf" or headers[k][2].itemsize > 8):
-                    raise DemoFileError(f"demo file {path}: {k} holds {headers[k][2]} values, not numbers")
-            _check_shapes({k: shape for k, (shape, _, _) in headers.items()}, path, gid, dims, state_shapes,
-                          episodes)
-            data = None
-    except DemoFileError:
-        raise
-    except Exception as e:
-        raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
-    if data is not None:
-        yield data
-        return
-    rows = _npz_rows(path, headers, episodes, size)
-    while True:
-        try:
-            data = next(rows)
-        except StopIteration:
+            yield _load_baselines(path)
             return
-        except DemoFileError:
-            raise
-        except Exception as e:
-            raise DemoFileError(f"cannot read demo file {path}: {type(e).__name__}: {e}".splitlines()[0]) from None
-        yield data
+        if "meta" in headers:               # the env it was made on first: the plainest mismatch
+            _meta(next(_npz_rows(path, {"meta": headers["meta"]}, None, None))["meta"], path, gid)
+        for k in ARRAY_KEYS + STATE_KEYS:   # numbers of at most 8 bytes, from the headers, before any is read
+            if k in headers and (headers[k][2].kind not in "biuf" or headers[k][2].itemsize > 8):
+                raise DemoFileError(f"demo file {path}: {k} holds {headers[k][2]} values, not numbers")
+        _check_shapes({k: shape for k, (shape, _, _) in headers.items()}, path, gid, dims, state_shapes, episodes)
+        yield from _npz_rows(path, headers, episodes, size)
 
 
 def for_run(demos: str, gid: str, dims: dict, n_demos: int, resets: bool, rank: int = 0, world: int = 1,
@@ -528,11 +510,16 @@ def new_minari_path(dataset_id: str) -> str:
     if os.path.exists(path):
         raise DemoFileError(f"a Minari dataset {dataset_id} exists already at {path}; choose another name "
                             f"(Minari never overwrites one)")
-    folder = os.path.dirname(path)
-    while not os.path.isdir(folder):        # the namespace folder may not be there yet: its nearest ancestor
-        folder = os.path.dirname(folder)
+    folder = _nearest_folder(os.path.dirname(path))     # the namespace folder may not be there yet
     if not os.access(folder, os.W_OK):
         raise DemoFileError(f"cannot write the Minari dataset {dataset_id}: {folder} is read-only")
+    return path
+
+
+def _nearest_folder(path: str) -> str:
+    """`path`, or its nearest ancestor that is a folder."""
+    while not os.path.isdir(path):
+        path = os.path.dirname(path)
     return path
 
 
@@ -545,10 +532,7 @@ def check_minari_space(path: str, dataset_id: str, demos: "Demos"):
     episode's overhead) and a margin on the disk that holds `path`; else one line, before HDF5 fills it."""
     need = 2 * sum(a.nbytes for a in (demos.o, demos.ag, demos.g, demos.u, *(demos.states or {}).values())) + \
         len(demos.u) * MINARI_EPISODE_BYTES
-    folder = path
-    while not os.path.isdir(folder):
-        folder = os.path.dirname(folder)
-    free = shutil.disk_usage(folder).free
+    free = shutil.disk_usage(_nearest_folder(path)).free
     if free < need + MINARI_SPACE_MARGIN:
         raise DemoFileError(f"not enough free space for the Minari dataset {dataset_id} at {path}: its next "
                             f"{len(demos.u)} episodes need about {need / 2**20:,.0f} MB and a {MINARI_SPACE_MARGIN >> 20} "
